@@ -1,0 +1,76 @@
+"""Plain data crossing the controller boundary: estimate and reference in, command out.
+
+A controller is a pure function ``step(estimate, reference) -> Command`` (it may keep its
+own integrator state in an explicit object); the loop turns the command into RPDOs.
+Wheel order everywhere: FL FR ML MR RL RR (left wheels are the even indices).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+WHEELS: tuple[str, ...] = ("FL", "FR", "ML", "MR", "RL", "RR")
+LEFT = (0, 2, 4)
+RIGHT = (1, 3, 5)
+
+
+class DriveMode(Enum):
+    """CiA 402 modes of operation used by the robot (object 0x6060)."""
+
+    CSV = 9  # cyclic synchronous velocity
+    CST = 10  # cyclic synchronous torque
+
+
+class PumpMode(Enum):
+    PASSIVE = 0  # valves open: pitch joints form a free mechanical differential
+    LOCKED = 1  # valves closed: pitch joints held where they are
+    ACTIVE = 2  # pump drives the pitch joints to the target angle
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """What the driver believes, from bus data only."""
+
+    t: float  # s since the loop started
+    x: float
+    y: float
+    yaw: float
+    u: float  # forward speed, m/s
+    yaw_rate: float  # rad/s
+    roll: tuple[float, float, float] = (0.0, 0.0, 0.0)  # per module F M R, rad
+    pitch: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    wheel_speeds: tuple[float, ...] = (0.0,) * 6  # rad/s, FL..RR
+    wheel_torques: tuple[float, ...] = (0.0,) * 6  # N m, FL..RR
+    joint_pitch: tuple[float, float] = (0.0, 0.0)  # front, rear pitch joint angles, rad
+    ranges: tuple[float, float] = (float("inf"), float("inf"))  # front, rear ultrasonic, m
+    bumpers: tuple[bool, bool] = (False, False)
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Where the robot should be now, from the planner."""
+
+    s: float  # arc length of the closest path point, m
+    x: float
+    y: float
+    heading: float  # path tangent, rad
+    curvature: float  # 1/m
+    speed: float  # m/s, from the speed profile
+    lateral_error: float  # signed, left of the path positive, m
+    done: bool = False  # end of the path reached
+
+
+@dataclass(frozen=True)
+class Command:
+    """One tick's output: a target per wheel in ``mode`` and a pump command."""
+
+    mode: DriveMode
+    wheels: tuple[float, ...]  # rad/s (CSV) or N m (CST), FL..RR
+    pump_mode: PumpMode = PumpMode.PASSIVE
+    pump_target: float = 0.0  # rad, front pitch target in ACTIVE mode
+    info: dict[str, float] = field(default_factory=dict)  # controller internals to log
+
+    @staticmethod
+    def stop() -> Command:
+        return Command(DriveMode.CSV, (0.0,) * 6)

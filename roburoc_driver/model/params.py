@@ -1,0 +1,222 @@
+"""Robot parameters: frozen dataclasses loaded from one TOML file.
+
+The default file ships with the package (``roburoc_driver/params/roburoc6.toml``); every
+experiment takes ``--params FILE`` to override it.  Unknown or missing keys are errors, so a
+typo in a parameter file never silently falls back to a default.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, get_type_hints
+
+from roburoc_driver.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Geometry:
+    wheel_radius: float
+    wheel_width: float
+    track: float
+    axle_spacing: float
+    module_length: float
+    module_width: float
+    module_height: float
+    axle_height: float
+
+
+@dataclass(frozen=True)
+class Mass:
+    module: float
+    wheel: float
+    wheel_inertia: float
+    module_inertia: tuple[float, float, float]
+    joint_link: float
+
+    @property
+    def total(self) -> float:
+        return 3 * self.module + 6 * self.wheel + 4 * self.joint_link
+
+
+@dataclass(frozen=True)
+class Joints:
+    roll_limit: float
+    roll_damping: float
+    pitch_limit: float
+
+
+@dataclass(frozen=True)
+class Hydraulics:
+    coupling_stiffness: float
+    coupling_damping: float
+    pump_max_torque: float
+    pump_gain: float
+    pump_rate_limit: float
+    pressure_per_torque: float
+
+
+@dataclass(frozen=True)
+class Drive:
+    peak_torque: float
+    rated_torque: float
+    max_speed: float
+    torque_time_constant: float
+    velocity_kp: float
+    velocity_ki: float
+    quick_stop_torque: float
+    brake_torque: float
+    rolling_resistance: float
+    watchdog_s: float
+
+
+@dataclass(frozen=True)
+class Sensors:
+    inclinometer_noise_deg: float
+    ultrasonic_range: float
+    ultrasonic_rate_hz: float
+    ultrasonic_noise: float
+    ultrasonic_height: float
+    encoder_noise: float
+    pump_angle_noise_deg: float
+
+
+@dataclass(frozen=True)
+class Physics:
+    dt: float
+    ground_mu: float
+    gravity: float
+    truth_decimation: int
+    seed: int
+
+
+@dataclass(frozen=True)
+class Bus:
+    bitrate: int
+    heartbeat_ms: int
+    heartbeat_misses: int
+    master_node_id: int
+    boot_timeout_s: float
+    sdo_timeout_s: float
+    default_remote_port: int
+
+
+@dataclass(frozen=True)
+class Loop:
+    rate_hz: float
+    max_rate_hz: float
+
+
+@dataclass(frozen=True)
+class Kinematic:
+    lookahead: float
+    lookahead_gain: float
+    accel: float
+    yaw_rate_max: float
+    skid_factor: float
+    heading_gain: float
+
+
+@dataclass(frozen=True)
+class Params:
+    geometry: Geometry
+    mass: Mass
+    joints: Joints
+    hydraulics: Hydraulics
+    drive: Drive
+    sensors: Sensors
+    physics: Physics
+    bus: Bus
+    loop: Loop
+    kinematic: Kinematic
+    # Sections added by later capabilities (force distribution, sliding mode) are kept as
+    # plain tables until their own dataclasses parse them.
+    extra: dict[str, Any] = dataclasses.field(default_factory=dict)
+    source: str = "<built-in>"
+
+
+def _build(cls: type, table: Any, where: str) -> Any:
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: expected a table")
+    hints = get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(table) - set(names))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}")
+    missing = [n for n in names if n not in table]
+    if missing:
+        raise ConfigError(f"{where}: missing key(s) {', '.join(missing)}")
+    values = {}
+    for name in names:
+        value, hint = table[name], hints[name]
+        key = f"{where}.{name}"
+        if hint is int:
+            if not isinstance(value, int) or isinstance(value, bool):
+                raise ConfigError(f"{key}: expected an integer, got {value!r}")
+        elif hint is float:
+            if not isinstance(value, int | float) or isinstance(value, bool):
+                raise ConfigError(f"{key}: expected a number, got {value!r}")
+            value = float(value)
+            if value != value:
+                raise ConfigError(f"{key}: NaN is not a parameter")
+        else:  # tuple of floats
+            if not isinstance(value, list) or not all(isinstance(v, int | float) for v in value):
+                raise ConfigError(f"{key}: expected a list of numbers, got {value!r}")
+            value = tuple(float(v) for v in value)
+        values[name] = value
+    return cls(**values)
+
+
+_SECTIONS = {f.name: f.type for f in dataclasses.fields(Params) if f.name not in ("extra", "source")}
+
+
+def params_from_dict(data: dict[str, Any], source: str = "<dict>") -> Params:
+    hints = get_type_hints(Params)
+    sections = {}
+    for name in _SECTIONS:
+        if name not in data:
+            raise ConfigError(f"{source}: missing section [{name}]")
+        sections[name] = _build(hints[name], data[name], f"{source}: [{name}]")
+    extra = {k: v for k, v in data.items() if k not in _SECTIONS}
+    p = Params(**sections, extra=extra, source=source)
+    _validate(p)
+    return p
+
+
+def _validate(p: Params) -> None:
+    positive = {
+        "geometry.wheel_radius": p.geometry.wheel_radius,
+        "geometry.track": p.geometry.track,
+        "mass.module": p.mass.module,
+        "mass.wheel": p.mass.wheel,
+        "drive.peak_torque": p.drive.peak_torque,
+        "physics.dt": p.physics.dt,
+        "loop.rate_hz": p.loop.rate_hz,
+        "drive.watchdog_s": p.drive.watchdog_s,
+    }
+    for key, value in positive.items():
+        if not value > 0:
+            raise ConfigError(f"{p.source}: {key} must be > 0, got {value}")
+    if p.physics.truth_decimation < 1:
+        raise ConfigError(f"{p.source}: physics.truth_decimation must be >= 1")
+
+
+def default_params_path() -> Path:
+    return Path(str(resources.files("roburoc_driver") / "params" / "roburoc6.toml"))
+
+
+def load_params(path: str | Path | None = None) -> Params:
+    """Load parameters from ``path`` (default: the shipped RobuROC6 file)."""
+    p = Path(path) if path is not None else default_params_path()
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ConfigError(f"cannot read parameter file {p}: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    return params_from_dict(data, source=str(p))
