@@ -138,7 +138,8 @@ class Params:
     source: str = "<built-in>"
 
 
-def _build(cls: type, table: Any, where: str) -> Any:
+def build_section(cls: type, table: Any, where: str) -> Any:
+    """Build frozen dataclass ``cls`` from a TOML table; unknown, missing or mistyped keys raise."""
     if not isinstance(table, dict):
         raise ConfigError(f"{where}: expected a table")
     hints = get_type_hints(cls)
@@ -179,7 +180,7 @@ def params_from_dict(data: dict[str, Any], source: str = "<dict>") -> Params:
     for name in _SECTIONS:
         if name not in data:
             raise ConfigError(f"{source}: missing section [{name}]")
-        sections[name] = _build(hints[name], data[name], f"{source}: [{name}]")
+        sections[name] = build_section(hints[name], data[name], f"{source}: [{name}]")
     extra = {k: v for k, v in data.items() if k not in _SECTIONS}
     p = Params(**sections, extra=extra, source=source)
     _validate(p)
