@@ -51,12 +51,10 @@ class Joints:
 
 @dataclass(frozen=True)
 class Hydraulics:
-    coupling_stiffness: float
-    coupling_damping: float
     pump_max_torque: float
-    pump_gain: float
     pump_rate_limit: float
     pressure_per_torque: float
+    base_pressure: float
 
 
 @dataclass(frozen=True)
@@ -88,6 +86,8 @@ class Sensors:
 class Physics:
     dt: float
     ground_mu: float
+    tyre_stiffness: float
+    tyre_damping: float
     gravity: float
     truth_decimation: int
     seed: int

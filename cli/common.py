@@ -1,0 +1,79 @@
+"""Options shared by the commands, and the one place errors become exit codes."""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+from collections.abc import Callable
+from typing import Any
+
+import click
+
+from roburoc_driver.errors import ConfigError, RoburocError
+
+EXIT_USAGE = 2  # bad options or files (click's own convention)
+EXIT_FAILURE = 1  # the run could not be done (bus, boot, ...)
+EXIT_SAFE_STOP = 3  # the run ended in a safe stop
+
+
+def fail(message: str, code: int = EXIT_USAGE) -> None:
+    click.echo(f"roburoc: error: {message}", err=True)
+    sys.exit(code)
+
+
+def handle_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """One clear line instead of a traceback; exit 2 for bad input, 1 for failed runs."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except ConfigError as exc:
+            fail(str(exc), EXIT_USAGE)
+        except RoburocError as exc:
+            fail(str(exc), EXIT_FAILURE)
+        except KeyboardInterrupt:
+            fail("interrupted", 130)
+
+    return wrapper
+
+
+def bus_option(fn: Callable[..., Any]) -> Callable[..., Any]:
+    return click.option(
+        "--bus", "bus", metavar="SPEC", default=None,
+        help="socketcan:CHANNEL, remote:ws://127.0.0.1:PORT or virtual:NAME. Default: "
+        "python-can's configuration (CAN_INTERFACE/CAN_CHANNEL, ~/.canrc), else socketcan:vcan0 "
+        "if it exists, else remote:ws://127.0.0.1:54701 (served by `roburoc emulate`).",
+    )(fn)
+
+
+def params_option(fn: Callable[..., Any]) -> Callable[..., Any]:
+    return click.option("--params", "params_file", metavar="FILE", default=None,
+                        help="Parameter TOML file (default: the shipped RobuROC6 parameters).")(fn)
+
+
+def run_options(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Options shared by `sim` and `drive`."""
+    options = [
+        click.option("--scene", default="flat", show_default=True, metavar="SPEC",
+                     help="NAME[:key=value,...] (flat, step, stairs, sine-ground, friction) or a "
+                     "scene TOML file; every scene takes mu=M and patch_mu=P,patch_x=X,patch_length=L."),
+        click.option("--path", "path_spec", default="line:length=5", show_default=True, metavar="SPEC",
+                     help="line:length=L, circle:radius=R, sine:amplitude=A,wavelength=L,length=D "
+                     "or a CSV file of x,y metres."),
+        click.option("--controller", default="kinematic", show_default=True, help="Path-following controller."),
+        click.option("--speed", type=float, default=1.0, show_default=True, help="Cruise speed, m/s."),
+        click.option("--duration", type=float, default=60.0, show_default=True,
+                     help="Longest time to drive, s (the run ends earlier at the path's end)."),
+        click.option("--rate", type=float, default=100.0, show_default=True,
+                     help="Control loop rate, Hz (1-500)."),
+        click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of text."),
+    ]
+    for opt in reversed(options):
+        fn = opt(fn)
+    return fn
+
+
+def print_json(obj: Any) -> None:
+    click.echo(json.dumps(obj, indent=None, sort_keys=True))

@@ -1,0 +1,29 @@
+"""`roburoc`: one click group; each command lives in its own small module."""
+
+from __future__ import annotations
+
+import click
+
+from cli.drive import drive
+from cli.emulate import emulate
+from cli.nodes import nodes
+from cli.sim import sim
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="roburoc")
+def cli() -> None:
+    """Driver, firmware emulator and tools for the RobuROC6 six-wheeled articulated robot.
+
+    Quick start: `roburoc sim` runs the emulator and the driver together on defaults.
+    """
+
+
+cli.add_command(emulate)
+cli.add_command(drive)
+cli.add_command(nodes)
+cli.add_command(sim)
+
+
+def main() -> None:
+    cli()

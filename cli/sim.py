@@ -1,0 +1,76 @@
+"""`roburoc sim`: emulator child process + driver over the bus, logs, summary."""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from cli.common import EXIT_SAFE_STOP, handle_errors, params_option, print_json, run_options
+
+
+@click.command()
+@run_options
+@params_option
+@click.option("--clock", type=click.Choice(("realtime", "lockstep")), default="realtime",
+              show_default=True, help="realtime: hardware-like timing. lockstep: deterministic, fast.")
+@click.option("--bus", "bus", metavar="SPEC", default=None,
+              help="socketcan:CHANNEL or remote:ws://127.0.0.1:PORT. Default: python-can's "
+              "configuration, else vcan0 if present, else python-can-remote on a free 127.0.0.1 port.")
+@click.option("--out", metavar="DIR", default=None, help="Run directory (default runs/<timestamp>).")
+@click.option("--fault", "faults", multiple=True, metavar="SPEC",
+              help="Passed to the emulator: silence:node=ID|NAME,at=SECONDS.")
+@handle_errors
+def sim(scene: str, path_spec: str, controller: str, speed: float, duration: float, rate: float,
+        as_json: bool, params_file: str | None, clock: str, bus: str | None, out: str | None,
+        faults: tuple[str, ...]) -> None:
+    """Run the emulator as a child process and the driver against it over the bus.
+
+    Writes RUN_DIR/driver.mcap, RUN_DIR/emulator.mcap and RUN_DIR/summary.json and prints a
+    summary (errors from ground truth). Exit codes: 0 done, 1 failed, 2 bad option or file,
+    3 ended in a safe stop.
+    """
+    from cli.simrun import SimSetup, choose_bus, make_run_dir, simulate
+    from firmware_emulator.emulator import parse_fault
+    from roburoc_driver.control.registry import controller_names
+    from roburoc_driver.errors import ConfigError
+    from roburoc_driver.loop import RunConfig
+    from roburoc_driver.model.params import load_params
+    from roburoc_driver.model.terrain import parse_scene
+    from roburoc_driver.planning.paths import parse_path
+
+    # Validate everything before anything is created on disk.
+    params = load_params(params_file)
+    parse_scene(scene, params.physics.ground_mu)
+    path = parse_path(path_spec)
+    if controller not in controller_names():
+        raise ConfigError(f"unknown controller {controller!r}: choose one of {', '.join(controller_names())}")
+    for f in faults:
+        parse_fault(f)
+    if not 1 <= rate <= params.loop.max_rate_hz:
+        raise ConfigError(f"--rate must be in [1, {params.loop.max_rate_hz:g}] Hz")
+    vmax = params.drive.max_speed * params.geometry.wheel_radius
+    if not 0 < speed <= vmax:
+        raise ConfigError(f"--speed must be in (0, {vmax:.2f}] m/s")
+    if not duration > 0:
+        raise ConfigError("--duration must be > 0 s")
+    spec = choose_bus(bus)
+    cfg = RunConfig(path, controller, speed, duration, rate, clock)
+    run_dir = make_run_dir(out)
+    progress = (lambda m: click.echo(m, err=True)) if as_json else click.echo
+    setup = SimSetup(params, params_file, scene, cfg, spec, run_dir)
+    result, summary = simulate(setup, progress, faults)
+    if as_json:
+        print_json(summary)
+    else:
+        keys = ("distance_m", "final_x_m", "final_y_m", "lateral_error_rms_m", "lateral_error_max_m",
+                "ticks", "lateness_p50_ms", "lateness_p99_ms", "lateness_max_ms", "overruns",
+                "bus_load_percent", "safe_stops", "completed", "real_time_factor", "run_dir")
+        click.echo("summary:")
+        for k in keys:
+            v = summary[k]
+            click.echo(f"  {k:>22}: {v:.4g}" if isinstance(v, float) else f"  {k:>22}: {v}")
+        for reason in summary["safe_stop_reasons"]:
+            click.echo(f"  safe stop: {reason}")
+    if result.safe_stops:
+        sys.exit(EXIT_SAFE_STOP)

@@ -1,0 +1,87 @@
+"""A whole simulated run: emulator child process + driver in this process + truth metrics.
+
+Used by `roburoc sim` and `roburoc bench loop`.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path as FsPath
+
+from firmware_emulator.launch import EmulatorProcess, free_port
+from roburoc_driver.analysis.truth import load_truth, tracking_metrics
+from roburoc_driver.bus import BusSpec, default_bus_spec, parse_bus_spec
+from roburoc_driver.errors import ConfigError
+from roburoc_driver.loop import RunConfig, RunResult, run_driver
+from roburoc_driver.model.params import Params
+
+
+@dataclass(frozen=True)
+class SimSetup:
+    params: Params
+    params_file: str | None
+    scene: str
+    cfg: RunConfig
+    bus: BusSpec
+    run_dir: FsPath
+
+
+def choose_bus(text: str | None) -> BusSpec:
+    """--bus as given; else the default, but on a private port when it is the remote default
+    so a `roburoc emulate` already running is never disturbed."""
+    if text:
+        spec = parse_bus_spec(text)
+        if spec.interface == "virtual":
+            raise ConfigError("sim runs the emulator in another process: a virtual bus cannot "
+                              "reach it; use remote:ws://127.0.0.1:PORT or socketcan:CHANNEL")
+        return spec
+    spec = default_bus_spec()
+    if spec.interface == "remote" and spec.source == "default":
+        return BusSpec("remote", f"ws://127.0.0.1:{free_port()}", source="private port")
+    return spec
+
+
+def make_run_dir(out: str | None) -> FsPath:
+    if out:
+        d = FsPath(out)
+    else:
+        stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        d = FsPath("runs") / stamp
+        n = 1
+        while d.exists():
+            d = FsPath("runs") / f"{stamp}-{n}"
+            n += 1
+    if d.exists() and any(d.iterdir()):
+        raise ConfigError(f"--out {d} exists and is not empty")
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def simulate(setup: SimSetup, progress: Callable[[str], None], faults: tuple[str, ...] = (),
+             keep_dir_on_error: bool = True) -> tuple[RunResult, dict]:
+    d = setup.run_dir
+    args = ["--scene", setup.scene, "--clock", setup.cfg.clock, "--bus", str(setup.bus),
+            "--log", str(d / "emulator.mcap")]
+    if setup.params_file:
+        args += ["--params", setup.params_file]
+    for f in faults:
+        args += ["--fault", f]
+    try:
+        with EmulatorProcess(args) as emu:
+            progress(f"emulator started (pid {emu.proc.pid}) on {setup.bus}")
+            result = run_driver(setup.params, setup.bus, setup.cfg, str(d / "driver.mcap"), progress)
+    except BaseException:
+        if not keep_dir_on_error:
+            shutil.rmtree(d, ignore_errors=True)
+        raise
+    truth = load_truth(d / "emulator.mcap")
+    summary = {**result.summary(), **tracking_metrics(truth, setup.cfg.path), "run_dir": str(d),
+               "scene": setup.scene, "path": setup.cfg.path.spec, "controller": setup.cfg.controller,
+               "speed": setup.cfg.speed, "rate_hz": setup.cfg.rate_hz, "clock": setup.cfg.clock,
+               "bus": str(setup.bus)}
+    (d / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True))
+    return result, summary

@@ -1,0 +1,264 @@
+"""The emulator process: 14 firmware nodes on one CAN bus around a pybullet world.
+
+With a ``remote:`` spec the nodes live on an in-process virtual bus that python-can-remote
+serves on 127.0.0.1 (never another address); any number of clients (the driver,
+``python -m can.logger``) attach there.  Ground truth goes to the emulator's own MCAP only.
+"""
+
+from __future__ import annotations
+
+import logging
+import random
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import can
+import canopen
+
+from firmware_emulator.clock import LockstepGate, RealtimePacer
+from firmware_emulator.nodes.base import FirmwareNode
+from firmware_emulator.nodes.drive import DriveFirmware
+from firmware_emulator.nodes.sensors import (
+    BumperFirmware,
+    InclinometerFirmware,
+    PumpFirmware,
+    UltrasonicFirmware,
+)
+from firmware_emulator.physics.world import World
+from roburoc_driver.bus import BusSpec, open_bus
+from roburoc_driver.errors import BusError, ConfigError
+from roburoc_driver.logs.mcap_log import McapLog
+from roburoc_driver.logs.schemas import EMULATOR_EVENT_SCHEMA, TRUTH_SCHEMA
+from roburoc_driver.model.params import Params
+from roburoc_driver.model.terrain import Scene
+from roburoc_driver.protocol.nodes import NODES, resolve_node
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Fault:
+    """``silence:node=N,at=T``: node N stops sending T s after it became operational."""
+
+    kind: str
+    node_id: int
+    at: float
+
+
+def parse_fault(text: str) -> Fault:
+    kind, _, rest = text.partition(":")
+    if kind != "silence":
+        raise ConfigError(f"bad --fault {text!r}: only silence:node=ID,at=SECONDS is known")
+    items = dict(part.partition("=")[::2] for part in rest.split(",") if part)
+    if "node" not in items:
+        raise ConfigError(f"bad --fault {text!r}: needs node=ID")
+    try:
+        at = float(items.get("at", "0"))
+    except ValueError:
+        raise ConfigError(f"bad --fault {text!r}: at must be seconds") from None
+    return Fault(kind, resolve_node(items["node"]).node_id, at)
+
+
+class _Network(canopen.Network):
+    """Drops everything a silenced node would send (a dead firmware is mute)."""
+
+    def __init__(self, bus: can.BusABC, silenced: set[int]) -> None:
+        super().__init__(bus)
+        self._silenced = silenced
+
+    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
+        if can_id & 0x7F in self._silenced and can_id != 0x80:
+            return
+        super().send_message(can_id, data, remote)
+
+
+class EmulatorContext:
+    def __init__(self, params: Params, clock: str) -> None:
+        self.params = params
+        self.clock = clock
+        self.world: World | None = None
+        self.silenced_ids: set[int] = set()
+
+    def now(self) -> float:
+        """Emulator time: simulated seconds (equals wall seconds in realtime)."""
+        return self.world.t if self.world is not None else 0.0
+
+    def rng(self, node_id: int) -> random.Random:
+        return random.Random(self.params.physics.seed * 1000 + node_id)
+
+
+class Emulator:
+    def __init__(
+        self,
+        params: Params,
+        scene: Scene,
+        bus: BusSpec,
+        clock: str = "realtime",
+        log_path: str | None = None,
+        faults: tuple[Fault, ...] = (),
+    ) -> None:
+        self.params, self.scene, self.spec, self.clock = params, scene, bus, clock
+        self.faults = list(faults)
+        self.ctx = EmulatorContext(params, clock)
+        self.log = McapLog(log_path, profile="roburoc-emulator") if log_path else None
+        if self.log:
+            self.log.channel("/truth/state", "roburoc.TruthState", TRUTH_SCHEMA)
+            self.log.channel("/truth/events", "roburoc.EmulatorEvent", EMULATOR_EVENT_SCHEMA)
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._server: Any = None
+        self.gate = LockstepGate()
+        self.sync_count = 0
+        self.error: BaseException | None = None
+
+    # --- setup ----------------------------------------------------------------------------
+    def _open_bus(self) -> can.BusABC:
+        if self.spec.interface != "remote":
+            return open_bus(self.spec)
+        host, port = self.spec.remote_host, self.spec.remote_port
+        if host not in ("127.0.0.1", "localhost"):
+            raise BusError(f"the emulator serves python-can-remote on 127.0.0.1 only, not {host}")
+        from can_remote import RemoteServer
+
+        channel = f"roburoc-emulator-{port}"
+        try:
+            self._server = RemoteServer("127.0.0.1", port, interface="virtual", channel=channel)
+        except OSError as exc:
+            raise BusError(
+                f"cannot serve on 127.0.0.1:{port}: {exc.strerror} (another emulator running?)"
+            ) from None
+        t = threading.Thread(target=self._server.serve_forever, kwargs={"poll_interval": 0.1},
+                             name="remote-server", daemon=True)
+        t.start()
+        return can.Bus(interface="virtual", channel=channel)
+
+    def _make_nodes(self) -> list[FirmwareNode]:
+        nodes: list[FirmwareNode] = []
+        for spec in NODES:
+            i = spec.node_id
+            if spec.device_type == "drive":
+                nodes.append(DriveFirmware(spec, self.ctx, wheel=i - 1))
+            elif spec.device_type == "pump":
+                nodes.append(PumpFirmware(spec, self.ctx))
+            elif spec.device_type == "inclinometer":
+                nodes.append(InclinometerFirmware(spec, self.ctx, module=i - 8))
+            elif spec.device_type == "ultrasonic":
+                nodes.append(UltrasonicFirmware(spec, self.ctx, front=i == 11))
+            else:
+                nodes.append(BumperFirmware(spec, self.ctx, front=i == 13))
+        return nodes
+
+    def start(self) -> None:
+        self.world = World(self.params, self.scene)
+        self.world.settle()
+        self.ctx.world = self.world
+        self.bus = self._open_bus()
+        self.network = _Network(self.bus, self.ctx.silenced_ids)
+        self.nodes = self._make_nodes()
+        for node in self.nodes:
+            node.attach(self.network)
+        self.network.subscribe(0x80, self._on_sync)
+        master = 0x700 + self.params.bus.master_node_id
+        self.network.subscribe(master, self._on_master_heartbeat)
+        self.network.notifier = can.Notifier(self.bus, self.network.listeners, 0.5)
+        for node in self.nodes:
+            node.boot()
+        self._event("boot", f"{len(self.nodes)} nodes, scene {self.scene.spec()}, clock {self.clock}")
+        for target, name in ((self._service, "service"), (self._physics, "physics")):
+            t = threading.Thread(target=self._guard(target), name=name, daemon=True)
+            t.start()
+            self._threads.append(t)
+
+    def _guard(self, fn: Any) -> Any:
+        def run() -> None:
+            try:
+                fn()
+            except BaseException as exc:  # surface thread crashes to the main thread
+                log.exception("emulator thread crashed")
+                self.error = exc
+                self._stop.set()
+        return run
+
+    # --- bus callbacks --------------------------------------------------------------------
+    def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        self.sync_count += 1
+        if self.clock == "lockstep":
+            self.gate.post(timestamp)
+        else:
+            for node in self.nodes:
+                node.on_sync()
+
+    def _on_master_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        for node in self.nodes:
+            node.on_master_heartbeat()
+
+    # --- threads --------------------------------------------------------------------------
+    def _service(self) -> None:
+        while not self._stop.wait(0.005):
+            now = time.monotonic()
+            for node in self.nodes:
+                node.service(now)
+            for fault in list(self.faults):
+                node = self.nodes[fault.node_id - 1]
+                if node.operational_since is not None and self.ctx.now() - node.operational_since >= fault.at:
+                    node.silence()
+                    self.faults.remove(fault)
+                    self._event("fault", f"{node.spec.name} (node {fault.node_id}) silenced")
+
+    def _step(self) -> None:
+        world = self.world
+        dt = world.dt
+        for node in self.nodes:
+            node.physics_step(world, dt)
+        world.step()
+        if self.log and world.steps % self.params.physics.truth_decimation == 0:
+            t_ns = time.time_ns() if self.clock == "realtime" else int(round(world.t * 1e9))
+            self.log.write("/truth/state", world.truth(), t_ns)
+
+    def _physics(self) -> None:
+        world = self.world
+        if self.clock == "realtime":
+            pacer = RealtimePacer(world.dt)
+            while not self._stop.is_set():
+                pacer.wait()
+                self._step()
+            self.late_steps = pacer.late_steps
+            return
+        while not self._stop.is_set():
+            if self.gate.get(timeout=0.1) is None:
+                continue
+            for node in self.nodes:
+                node.on_sync()
+            period = self.nodes[0].sdo_value(0x1006) / 1e6  # set by the master, us
+            n = max(1, round(period / world.dt))
+            for _ in range(n):
+                self._step()
+
+    def _event(self, kind: str, text: str) -> None:
+        log.info("%s: %s", kind, text)
+        if self.log:
+            t_ns = time.time_ns() if self.clock == "realtime" else int(round(self.ctx.now() * 1e9))
+            self.log.write("/truth/events", {"t": self.ctx.now(), "kind": kind, "text": text}, t_ns)
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until stopped (or ``timeout``); True if stopped."""
+        return self._stop.wait(timeout)
+
+    def stop(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=2.0)
+        if getattr(self, "network", None) is not None and self.network.notifier:
+            self.network.notifier.stop(1.0)
+        if self._server is not None:
+            self._server.shutdown()
+            self._server.server_close()
+        if getattr(self, "bus", None) is not None:
+            self.bus.shutdown()
+        if self.log:
+            self._event("stop", f"{self.sync_count} SYNCs")
+            self.log.close()
+        if self.world is not None:
+            self.world.close()

@@ -1,0 +1,71 @@
+"""Start the emulator as a separate process (for ``roburoc sim``, benchmarks and HIL tests)
+and wait until its nodes are on the bus."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+
+from roburoc_driver.errors import BusError
+
+READY = "emulator ready"
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class EmulatorProcess:
+    def __init__(self, args: list[str], ready_timeout: float = 30.0) -> None:
+        self.args = [sys.executable, "-m", "cli", "emulate", *args]
+        self.ready_timeout = ready_timeout
+        self.proc: subprocess.Popen[str] | None = None
+        self.output: deque[str] = deque(maxlen=200)
+        self._ready = threading.Event()
+
+    def _pump(self) -> None:
+        assert self.proc is not None and self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.output.append(line.rstrip())
+            if line.startswith(READY):
+                self._ready.set()
+
+    def start(self) -> EmulatorProcess:
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     text=True, env=env)
+        threading.Thread(target=self._pump, daemon=True).start()
+        deadline = time.monotonic() + self.ready_timeout
+        while not self._ready.wait(0.05):
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                self.stop()
+                tail = "\n".join(list(self.output)[-5:])
+                raise BusError(f"the emulator did not start: {tail or 'no output'}")
+        return self
+
+    def stop(self, timeout: float = 10.0) -> int | None:
+        """SIGINT (clean shutdown, logs closed), then SIGKILL if it hangs."""
+        if self.proc is None:
+            return None
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        return self.proc.returncode
+
+    def __enter__(self) -> EmulatorProcess:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

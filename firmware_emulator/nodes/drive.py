@@ -1,0 +1,142 @@
+"""CiA 402 wheel drive firmware: state machine, CSV/CST modes, torque limit, motor lag,
+quick stop and the RPDO watchdog.
+
+Quick stop (option code 2): brake on the quick-stop ramp at ``quick_stop_torque`` until the
+wheel stands, then the power stage is off (zero motor torque) and the holding brake is on.
+A watchdog trip (no RPDO for ``watchdog_s``) or a lost master heartbeat is a fault: the
+same ramp as fault reaction, then FAULT with the brake on, until a fault reset.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from typing import Any
+
+from firmware_emulator.nodes.base import NMT_OPERATIONAL, FirmwareNode
+from roburoc_driver.protocol.cia402 import State402, next_state, statusword
+
+S = State402
+MODE_CSV, MODE_CST = 9, 10
+EMCY_RPDO_TIMEOUT = 0x8250
+STOPPED_SPEED = 0.05  # rad/s: below this the wheel counts as standing
+
+
+class DriveFirmware(FirmwareNode):
+    device_type = "drive"
+
+    def __init__(self, spec: Any, ctx: Any, wheel: int) -> None:
+        super().__init__(spec, ctx)
+        self.wheel = wheel
+        d = self.params.drive
+        self.state = S.SWITCH_ON_DISABLED
+        self.prev_cw = 0
+        self.target_torque = 0.0
+        self.target_velocity = 0.0
+        self.torque = 0.0  # actual motor torque after the current-loop lag, N m
+        self.integral = 0.0
+        self.last_rpdo: float | None = None
+        self.max_torque = d.peak_torque
+        self.mode = MODE_CSV
+        self.speed = 0.0
+        self._rng = ctx.rng(spec.node_id)
+
+    # --- bus side -------------------------------------------------------------------------
+    def on_sdo_write(self, index: int, subindex: int, data: bytes) -> None:
+        if index == 0x6060:
+            (mode,) = struct.unpack("<b", data)
+            with self.lock:
+                self.mode = mode
+                self.integral = 0.0
+        elif index == 0x6072:
+            (per_mille,) = struct.unpack("<H", data)
+            self.max_torque = min(per_mille * self.od[0x6072].factor, self.params.drive.peak_torque)
+        elif index == 0x6040:
+            (cw,) = struct.unpack("<H", data)
+            with self.lock:
+                self._controlword(cw)
+
+    def _controlword(self, cw: int) -> None:
+        new = next_state(self.state, cw, self.prev_cw)
+        if new is S.OPERATION_ENABLED and self.state is not S.OPERATION_ENABLED:
+            self.integral = 0.0
+            self.last_rpdo = self.ctx.now()
+        self.state = new
+        self.prev_cw = cw
+
+    def on_rpdo(self, name: str, values: dict[str, float]) -> None:
+        self.last_rpdo = self.ctx.now()
+        self._controlword(int(values["controlword"]))
+        self.target_torque = values["target_torque"]
+        self.target_velocity = values["target_velocity"]
+
+    def on_master_lost(self) -> None:
+        with self.lock:
+            self._fault()
+
+    def on_nmt(self, old: int, new: int) -> None:
+        super().on_nmt(old, new)
+        if old == NMT_OPERATIONAL and self.state is S.OPERATION_ENABLED:
+            with self.lock:
+                self.state = S.QUICK_STOP_ACTIVE  # leaving OPERATIONAL stops the drive
+
+    def on_reset(self) -> None:
+        super().on_reset()
+        if self.state is S.OPERATION_ENABLED:
+            self.state = S.QUICK_STOP_ACTIVE
+
+    def _fault(self) -> None:
+        if self.state in (S.OPERATION_ENABLED, S.QUICK_STOP_ACTIVE, S.SWITCHED_ON):
+            self.state = S.FAULT_REACTION_ACTIVE
+        elif self.state is not S.FAULT_REACTION_ACTIVE:
+            self.state = S.FAULT
+
+    def sample(self, name: str) -> dict[str, float]:
+        noise = self._rng.gauss(0.0, self.params.sensors.encoder_noise)
+        return {
+            "statusword": statusword(self.state),
+            "torque_actual_value": self.torque,
+            "velocity_actual_value": self.speed + noise,
+        }
+
+    # --- physics side ---------------------------------------------------------------------
+    def physics_step(self, world: Any, dt: float) -> None:
+        d = self.params.drive
+        w = world.wheel_speeds[self.wheel]
+        self.speed = w
+        with self.lock:
+            now = self.ctx.now()
+            if (
+                self.state is S.OPERATION_ENABLED
+                and self.last_rpdo is not None
+                and now - self.last_rpdo > d.watchdog_s
+            ):
+                self._fault()
+                self.emcy(EMCY_RPDO_TIMEOUT)
+            state = self.state
+            brake = False
+            if state is S.OPERATION_ENABLED:
+                limit = self.max_torque
+                if self.mode == MODE_CST:
+                    cmd = self.target_torque
+                else:
+                    err = self.target_velocity - w
+                    cmd = d.velocity_kp * err + d.velocity_ki * self.integral
+                    if abs(cmd) < limit:  # anti-windup: integrate only while unsaturated
+                        self.integral += err * dt
+                cmd = max(-limit, min(limit, cmd))
+            elif state in (S.QUICK_STOP_ACTIVE, S.FAULT_REACTION_ACTIVE):
+                if abs(w) < STOPPED_SPEED:
+                    self.state = S.SWITCH_ON_DISABLED if state is S.QUICK_STOP_ACTIVE else S.FAULT
+                    cmd, brake = 0.0, True
+                else:
+                    cmd = -math.copysign(d.quick_stop_torque, w)
+            else:
+                cmd, brake = 0.0, True  # power stage off, holding brake on
+        # Current loop as a first-order lag; the brake cuts the power stage at once.
+        if brake:
+            self.torque = 0.0
+        else:
+            self.torque += (cmd - self.torque) * min(1.0, dt / d.torque_time_constant)
+        world.wheel_torque[self.wheel] = self.torque
+        world.brake[self.wheel] = brake

@@ -1,0 +1,123 @@
+"""Firmware of the pump, inclinometers (CiA 410), ultrasonic rangers and bumpers (CiA 401)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from firmware_emulator.nodes.base import FirmwareNode
+from roburoc_driver.control.types import PumpMode
+
+
+class PumpFirmware(FirmwareNode):
+    device_type = "pump"
+
+    def __init__(self, spec: Any, ctx: Any) -> None:
+        super().__init__(spec, ctx)
+        self.mode = PumpMode.PASSIVE
+        self.target = 0.0
+        self.angles = (0.0, 0.0)
+        self.pressure = 0.0
+        self._rng = ctx.rng(spec.node_id)
+
+    def on_rpdo(self, name: str, values: dict[str, float]) -> None:
+        try:
+            mode = PumpMode(int(values["pump_mode"]))
+        except ValueError:
+            self.emcy(0x6320)  # parameter error: unknown mode, keep the current one
+            return
+        limit = self.params.joints.pitch_limit
+        self.mode = mode
+        self.target = max(-limit, min(limit, values["pitch_target"]))
+
+    def on_master_lost(self) -> None:
+        self.mode = PumpMode.LOCKED  # hold the pose rather than let the robot sag
+
+    def physics_step(self, world: Any, dt: float) -> None:
+        world.pump.mode = self.mode
+        world.pump.target = self.target
+        self.angles = world.pitch
+        h = self.params.hydraulics
+        self.pressure = h.base_pressure + h.pressure_per_torque * world.coupling_torque()
+
+    def sample(self, name: str) -> dict[str, float]:
+        s = math.radians(self.params.sensors.pump_angle_noise_deg)
+        return {
+            "front_pitch_angle": self.angles[0] + self._rng.gauss(0, s),
+            "rear_pitch_angle": self.angles[1] + self._rng.gauss(0, s),
+            "pressure": self.pressure,
+            "pump_mode_actual": self.mode.value,
+        }
+
+
+class InclinometerFirmware(FirmwareNode):
+    device_type = "inclinometer"
+
+    def __init__(self, spec: Any, ctx: Any, module: int) -> None:
+        super().__init__(spec, ctx)
+        self.module = module
+        self.attitude = (0.0, 0.0)
+        self._rng = ctx.rng(spec.node_id)
+
+    def physics_step(self, world: Any, dt: float) -> None:
+        if world.steps % 2 == 0:  # 250 Hz sampling, plenty for a 100 Hz SYNC
+            self.attitude = world.module_attitude(self.module)
+
+    def sample(self, name: str) -> dict[str, float]:
+        s = math.radians(self.params.sensors.inclinometer_noise_deg)
+        roll, pitch = self.attitude
+        return {
+            "slope_long16": pitch + self._rng.gauss(0, s),
+            "slope_lateral16": roll + self._rng.gauss(0, s),
+        }
+
+
+class UltrasonicFirmware(FirmwareNode):
+    device_type = "ultrasonic"
+
+    def __init__(self, spec: Any, ctx: Any, front: bool) -> None:
+        super().__init__(spec, ctx)
+        self.front = front
+        self.range: float | None = None
+        self._next = 0.0
+        self._rng = ctx.rng(spec.node_id)
+
+    def physics_step(self, world: Any, dt: float) -> None:
+        if world.t >= self._next:  # the transducer pings at its own 20 Hz
+            self._next = world.t + 1.0 / self.params.sensors.ultrasonic_rate_hz
+            r = world.ultrasonic(self.front)
+            self.range = None if r is None else max(0.0, r + self._rng.gauss(0, self.params.sensors.ultrasonic_noise))
+
+    def sample(self, name: str) -> dict[str, float]:
+        if self.range is None:
+            return {"range": self.params.sensors.ultrasonic_range, "range_status": 0}
+        return {"range": min(self.range, self.params.sensors.ultrasonic_range), "range_status": 1}
+
+
+class BumperFirmware(FirmwareNode):
+    device_type = "bumper"
+
+    def __init__(self, spec: Any, ctx: Any, front: bool) -> None:
+        super().__init__(spec, ctx)
+        self.front = front
+        self.pressed = False
+        self._next_event = 0.0
+
+    def physics_step(self, world: Any, dt: float) -> None:
+        if world.steps % 5:
+            return
+        pressed = world.bumper(self.front)
+        now = self.ctx.now()
+        layout = self.layouts["tpdo1"]
+        period = self.sdo_value(0x1800, 5) / 1000.0
+        if self.nmt_state != 5 or self.silenced:
+            self.pressed = pressed
+            return
+        # Event-driven TPDO: on change, and cyclically on the event timer.
+        if pressed != self.pressed or (period and now >= self._next_event):
+            self.pressed = pressed
+            self._next_event = now + period
+            self.send_tpdo(layout)
+
+    def sample(self, name: str) -> dict[str, float]:
+        return {"read_input_1h_to_8h": 1 if self.pressed else 0}

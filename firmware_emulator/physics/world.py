@@ -1,0 +1,296 @@
+"""The pybullet world: terrain from a scene, RobuROC6 from the parameters, one step at a time.
+
+Only the firmware nodes call in here; nothing in this module touches the bus.  Friction is
+the product of ground (1.0) and wheel friction, so setting each wheel's friction to mu(x)
+under it gives every scene its friction patch without splitting the ground.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_emulator.physics.quiet import quiet_fds
+
+with quiet_fds():  # pybullet prints its build time to stdout on import
+    import pybullet
+    from pybullet_utils.bullet_client import BulletClient
+
+from firmware_emulator.physics.robot import WHEEL_LINKS, robot_urdf
+from roburoc_driver.control.types import PumpMode
+from roburoc_driver.model.params import Params
+from roburoc_driver.model.terrain import Scene
+
+
+@dataclass
+class PumpCommand:
+    mode: PumpMode = PumpMode.PASSIVE
+    target: float = 0.0  # rad, front pitch; rear mirrors
+
+
+@dataclass
+class Contact:
+    normal_N: float
+    tangential_N: float
+
+
+def _quiet_client() -> BulletClient:
+    with quiet_fds():  # pybullet's C code prints banners on connect
+        return BulletClient(connection_mode=pybullet.DIRECT)
+
+
+class World:
+    def __init__(self, params: Params, scene: Scene) -> None:
+        self.p = params
+        self.scene = scene
+        self.dt = params.physics.dt
+        self.t = 0.0
+        self.steps = 0
+        self.client = _quiet_client()
+        c = self.client
+        c.setGravity(0, 0, -params.physics.gravity)
+        c.setTimeStep(self.dt)
+        c.setPhysicsEngineParameter(numSolverIterations=50, deterministicOverlappingPairs=1)
+        self.ground_ids = self._build_terrain()
+        self.robot = self._build_robot()
+        n = c.getNumJoints(self.robot)
+        names = {c.getJointInfo(self.robot, i)[1].decode(): i for i in range(n)}
+        links = {c.getJointInfo(self.robot, i)[12].decode(): i for i in range(n)}
+        self.wheel_joints = [names["j_" + w] for w in WHEEL_LINKS]
+        self.pitch_joints = [names["front_pitch"], names["rear_pitch"]]
+        self.roll_joints = [names["front_roll"], names["rear_roll"]]
+        self.module_links = [links["front_module"], -1, links["rear_module"]]
+        self.bumper_links = [links["front_bumper"], links["rear_bumper"]]
+        self.all_joints = self.wheel_joints + self.pitch_joints + self.roll_joints
+        c.setJointMotorControlArray(
+            self.robot, self.all_joints, pybullet.VELOCITY_CONTROL, forces=[0.0] * len(self.all_joints)
+        )
+        for j in self.all_joints:
+            c.changeDynamics(self.robot, j, linearDamping=0, angularDamping=0, jointDamping=0)
+        self._wheel_mu = [None] * 6
+        self.wheel_torque = [0.0] * 6  # applied this step, N m
+        self.brake = [False] * 6
+        self._braking = [False] * 6
+        self.pump = PumpCommand()
+        self._pump_target = 0.0  # rate-limited target actually servoed
+        self._lock = (0.0, 0.0)
+        self._last_pump_mode = PumpMode.PASSIVE
+        fj, rj = self.pitch_joints
+        self._gear = c.createConstraint(
+            self.robot, fj, self.robot, rj, pybullet.JOINT_GEAR, [0, 1, 0], [0, 0, 0], [0, 0, 0]
+        )
+        c.changeConstraint(self._gear, gearRatio=1, maxForce=params.hydraulics.pump_max_torque, erp=0.2)
+        ph = params.physics
+        for j in self.wheel_joints:
+            # Tyre compliance: soft contact gives continuous normal forces (ground truth).
+            c.changeDynamics(self.robot, j, contactStiffness=ph.tyre_stiffness, contactDamping=ph.tyre_damping)
+        self._read_joints()
+
+    # --- building -------------------------------------------------------------------------
+    def _build_terrain(self) -> list[int]:
+        c, s = self.client, self.scene
+        ids = []
+        if s.name == "sine-ground":
+            res = 0.1  # 30 samples per 3 m wavelength; finer costs time in every contact query
+            xs = np.arange(-6.0, 80.0 + res, res)
+            ny = 11
+            heights = np.array([s.height(float(x)) for x in xs])
+            data = np.repeat(heights[None, :], ny, axis=0).ravel().tolist()
+            shape = c.createCollisionShape(
+                pybullet.GEOM_HEIGHTFIELD, meshScale=[res, 2.0, 1.0], heightfieldData=data,
+                numHeightfieldRows=len(xs), numHeightfieldColumns=ny,
+            )
+            # Bullet centres a heightfield on its AABB: shift it back to world coordinates.
+            zc = (heights.max() + heights.min()) / 2
+            xc = (xs[0] + xs[-1]) / 2
+            ids.append(c.createMultiBody(0, shape, basePosition=[xc, 0, zc]))
+        else:
+            shape = c.createCollisionShape(pybullet.GEOM_PLANE)
+            ids.append(c.createMultiBody(0, shape))
+        for x0, x1, top in s.boxes():
+            half = [(x1 - x0) / 2, 10.0, top / 2]
+            shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
+            vis = c.createVisualShape(pybullet.GEOM_BOX, halfExtents=half)
+            ids.append(c.createMultiBody(0, shape, vis, basePosition=[(x0 + x1) / 2, 0, top / 2]))
+        for i in ids:
+            c.changeDynamics(i, -1, lateralFriction=1.0, restitution=0.0)
+        return ids
+
+    def _build_robot(self) -> int:
+        fd, path = tempfile.mkstemp(suffix=".urdf", prefix="roburoc6-")
+        try:
+            with os.fdopen(fd, "w") as f:
+                f.write(robot_urdf(self.p))
+            z = self.p.geometry.wheel_radius - self.p.geometry.axle_height + 0.005
+            z += self.scene.height(0.0)
+            return self.client.loadURDF(path, [0, 0, z], flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
+
+        finally:
+            os.unlink(path)
+
+    def settle(self, seconds: float = 0.3) -> None:
+        """Let the robot sit down on its tyres (brakes on), then start the clock at 0."""
+        self.brake = [True] * 6
+        for _ in range(int(seconds / self.dt)):
+            self.step()
+        self.t = 0.0
+        self.steps = 0
+
+    # --- stepping -------------------------------------------------------------------------
+    def _read_joints(self) -> None:
+        states = self.client.getJointStates(self.robot, self.all_joints)
+        self.q = [s[0] for s in states]
+        self.qd = [s[1] for s in states]
+
+    @property
+    def wheel_speeds(self) -> list[float]:
+        return self.qd[:6]
+
+    @property
+    def pitch(self) -> tuple[float, float]:
+        return self.q[6], self.q[7]
+
+    def _coupling(self) -> None:
+        """Apply the pump mode to the pitch joints (implicit constraints: stable when stiff).
+
+        Passive: a gear constraint qf_dot + qr_dot = 0, the interconnected cylinders letting
+        the pitch joints turn only symmetrically (a differential).  Locked: both joints held
+        where they were.  Active: both servoed, rear = -front, at the pump's rate limit.
+        """
+        c, h = self.client, self.p.hydraulics
+        mode = self.pump.mode
+        fj, rj = self.pitch_joints
+        if mode is not self._last_pump_mode:
+            self._lock = (self.q[6], self.q[7])
+            self._pump_target = self.q[6]
+            c.changeConstraint(self._gear, gearRatio=1, maxForce=h.pump_max_torque if mode is PumpMode.PASSIVE else 0.0)
+            if mode is PumpMode.PASSIVE:
+                c.setJointMotorControlArray(self.robot, [fj, rj], pybullet.VELOCITY_CONTROL, forces=[0.0, 0.0])
+            self._last_pump_mode = mode
+        if mode is PumpMode.PASSIVE:
+            return
+        if mode is PumpMode.LOCKED:
+            targets = list(self._lock)
+        else:
+            step = h.pump_rate_limit * self.dt
+            self._pump_target += max(-step, min(step, self.pump.target - self._pump_target))
+            targets = [self._pump_target, -self._pump_target]
+        c.setJointMotorControlArray(
+            self.robot, [fj, rj], pybullet.POSITION_CONTROL, targetPositions=targets,
+            forces=[h.pump_max_torque] * 2, positionGains=[0.3, 0.3], velocityGains=[1.0, 1.0],
+        )
+
+    def coupling_torque(self) -> float:
+        if self.pump.mode is PumpMode.PASSIVE:
+            return abs(self.client.getConstraintState(self._gear)[0])
+        states = self.client.getJointStates(self.robot, self.pitch_joints)
+        return (abs(states[0][3]) + abs(states[1][3])) / 2
+
+    def _update_friction(self) -> None:
+        for i, link in enumerate(self.wheel_joints):
+            x = self.client.getLinkState(self.robot, link)[0][0] if self.scene.patch_mu else 0.0
+            mu = self.scene.mu_at(x)
+            if mu != self._wheel_mu[i]:
+                self.client.changeDynamics(self.robot, link, lateralFriction=mu, rollingFriction=0.0)
+                self._wheel_mu[i] = mu
+
+    def step(self) -> None:
+        """Advance one physics step with the wheel torques, brakes and pump command set."""
+        c = self.client
+        self._update_friction()
+        self._coupling()
+        d = self.p.drive
+        roll_d = self.p.joints.roll_damping
+        torques = []
+        for i, j in enumerate(self.wheel_joints):
+            if self.brake[i] != self._braking[i]:
+                force = d.brake_torque if self.brake[i] else 0.0
+                c.setJointMotorControl2(self.robot, j, pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=force)
+                self._braking[i] = self.brake[i]
+            w = self.qd[i]
+            loss = d.rolling_resistance * math.tanh(w / 0.05)
+            torques.append(0.0 if self.brake[i] else self.wheel_torque[i] - loss)
+        torques += [-roll_d * self.qd[8], -roll_d * self.qd[9]]
+        joints = self.wheel_joints + self.roll_joints
+        c.setJointMotorControlArray(self.robot, joints, pybullet.TORQUE_CONTROL, forces=torques)
+        c.stepSimulation()
+        self.t += self.dt
+        self.steps += 1
+        self._read_joints()
+
+    # --- sensing (no noise here: the firmware adds it) -------------------------------------
+    def base_pose(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        pos, orn = self.client.getBasePositionAndOrientation(self.robot)
+        return pos, self.client.getEulerFromQuaternion(orn)
+
+    def module_attitude(self, module: int) -> tuple[float, float]:
+        """(roll, pitch) of module 0 front, 1 middle, 2 rear, world frame."""
+        link = self.module_links[module]
+        if link < 0:
+            orn = self.client.getBasePositionAndOrientation(self.robot)[1]
+        else:
+            orn = self.client.getLinkState(self.robot, link)[1]
+        roll, pitch, _ = self.client.getEulerFromQuaternion(orn)
+        return roll, pitch
+
+    def ultrasonic(self, front: bool) -> float | None:
+        """Range along the outer module's axis from its end face, None with no echo."""
+        g = self.p.geometry
+        link = self.module_links[0 if front else 2]
+        pos, orn = self.client.getLinkState(self.robot, link, computeForwardKinematics=True)[4:6]
+        rot = np.array(self.client.getMatrixFromQuaternion(orn)).reshape(3, 3)
+        sign = 1.0 if front else -1.0
+        axis = rot[:, 0] * sign
+        # Link frame is at the pitch joint; the face is a lever + half a box ahead.
+        origin = np.array(pos) + axis * (g.axle_spacing / 2 + g.module_length / 2 + 0.01)
+        origin = origin + rot[:, 2] * self.p.sensors.ultrasonic_height
+        rng = self.p.sensors.ultrasonic_range
+        hit = self.client.rayTest(origin.tolist(), (origin + axis * rng).tolist())[0]
+        if hit[0] < 0:
+            return None
+        return hit[2] * rng
+
+    def bumper(self, front: bool) -> bool:
+        """The bumper plate of an outer module touching the terrain."""
+        link = self.bumper_links[0 if front else 1]
+        for g in self.ground_ids:
+            if self.client.getContactPoints(self.robot, g, link, -1):
+                return True
+        return False
+
+    def contacts(self) -> list[Contact]:
+        out = []
+        for j in self.wheel_joints:
+            n = 0.0
+            ft = np.zeros(3)
+            for g in self.ground_ids:
+                for cp in self.client.getContactPoints(self.robot, g, j, -1):
+                    n += cp[9]
+                    ft += cp[10] * np.array(cp[11]) + cp[12] * np.array(cp[13])
+            out.append(Contact(n, float(np.linalg.norm(ft))))
+        return out
+
+    def truth(self) -> dict:
+        (x, y, z), (roll, pitch, yaw) = self.base_pose()
+        (vx, vy, _), _ = self.client.getBaseVelocity(self.robot)
+        u = vx * math.cos(yaw) + vy * math.sin(yaw)
+        return {
+            "t": self.t,
+            "x": x, "y": y, "z": z, "roll": roll, "pitch": pitch, "yaw": yaw, "u": u,
+            "wheel_speeds": list(self.wheel_speeds),
+            "wheel_torques": [0.0 if b else t for t, b in zip(self.wheel_torque, self.brake, strict=True)],
+            "pitch_joints": [self.q[6], self.q[7]],
+            "coupling_torque": self.coupling_torque(),
+            "roll_joints": [self.q[8], self.q[9]],
+            "contacts": [{"normal_N": c.normal_N, "tangential_N": c.tangential_N} for c in self.contacts()],
+        }
+
+    def close(self) -> None:
+        try:
+            self.client.disconnect()
+        except pybullet.error:
+            pass

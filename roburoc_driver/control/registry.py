@@ -1,0 +1,28 @@
+"""Controllers by name, for ``--controller``; each has ``mode`` and ``step(est, ref)``."""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+from roburoc_driver.control.types import Command, DriveMode, Estimate, Reference
+from roburoc_driver.errors import ConfigError
+from roburoc_driver.model.params import Params
+from roburoc_driver.planning.paths import Path
+
+
+class Controller(Protocol):
+    mode: DriveMode
+
+    def step(self, est: Estimate, ref: Reference) -> Command: ...
+
+
+def controller_names() -> tuple[str, ...]:
+    return ("kinematic",)
+
+
+def make_controller(name: str, params: Params, path: Path) -> Controller:
+    if name == "kinematic":
+        from roburoc_driver.control.kinematic import KinematicController
+
+        return KinematicController(params, path)
+    raise ConfigError(f"unknown controller {name!r}: choose one of {', '.join(controller_names())}")

@@ -1,0 +1,166 @@
+"""Driver-side device proxies: TPDO frames in -> latest decoded state; commands -> RPDO bytes.
+
+Each proxy decodes with the PDO layout compiled from the device's EDS (no scale factor is
+written here).  ``Devices.snapshot()`` freezes the latest state of all of them for a tick.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+
+from roburoc_driver.control.types import PumpMode
+from roburoc_driver.errors import ProtocolError
+from roburoc_driver.protocol.cia402 import (
+    CW_QUICK_STOP,
+    CW_SHUTDOWN,
+    State402,
+    enable_controlword,
+    state_from_statusword,
+)
+from roburoc_driver.protocol.nodes import (
+    BUMPER_IDS,
+    DRIVE_IDS,
+    INCLINOMETER_IDS,
+    NODES,
+    PUMP_ID,
+    ULTRASONIC_IDS,
+)
+from roburoc_driver.protocol.pdo import PdoLayout, pdo_layouts
+
+
+@dataclass(frozen=True)
+class DriveState:
+    node: int
+    state: State402 = State402.NOT_READY_TO_SWITCH_ON
+    torque: float = 0.0
+    velocity: float = 0.0
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """Every device's latest state, frozen for one tick."""
+
+    drives: tuple[DriveState, ...]
+    pump_pitch: tuple[float, float]
+    pump_pressure: float
+    pump_mode: int
+    inclinometers: tuple[tuple[float, float], ...]  # (roll, pitch) front, middle, rear
+    ranges: tuple[float, float]
+    echoes: tuple[bool, bool]
+    bumpers: tuple[bool, bool]
+    received: frozenset[int]  # nodes whose TPDO arrived since the previous snapshot
+
+    def to_json(self, t: float) -> dict:
+        return {
+            "t": t,
+            "drives": [
+                {"node": d.node, "state": d.state.value, "torque": d.torque, "velocity": d.velocity}
+                for d in self.drives
+            ],
+            "pump": {"front_pitch": self.pump_pitch[0], "rear_pitch": self.pump_pitch[1],
+                     "pressure_bar": self.pump_pressure, "mode": self.pump_mode},
+            "inclinometers": [{"node": n, "roll": r, "pitch": p}
+                              for n, (r, p) in zip(INCLINOMETER_IDS, self.inclinometers, strict=True)],
+            "ultrasonic": [{"node": n, "range": r, "echo": e}
+                           for n, r, e in zip(ULTRASONIC_IDS, self.ranges, self.echoes, strict=True)],
+            "bumpers": [{"node": n, "pressed": p} for n, p in zip(BUMPER_IDS, self.bumpers, strict=True)],
+        }
+
+
+class Devices:
+    """All proxies; ``on_frame`` is called from the bus thread, the rest from the loop."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._tpdo: dict[int, tuple[int, PdoLayout]] = {}
+        self._rpdo: dict[int, PdoLayout] = {}
+        for spec in NODES:
+            for name, layout in pdo_layouts(spec.device_type, spec.node_id).items():
+                if name == "tpdo1":
+                    self._tpdo[layout.cob_id] = (spec.node_id, layout)
+                elif name == "rpdo1":
+                    self._rpdo[spec.node_id] = layout
+        self._values: dict[int, dict[str, float]] = {}
+        self._received: set[int] = set()
+        self._arrived = threading.Condition(self._lock)
+        self.decode_errors = 0
+
+    @property
+    def tpdo_cob_ids(self) -> list[int]:
+        return list(self._tpdo)
+
+    def on_frame(self, can_id: int, data: bytes) -> None:
+        node, layout = self._tpdo[can_id]
+        try:
+            values = layout.decode(data)
+        except ProtocolError:
+            self.decode_errors += 1  # a malformed frame never reaches the controller
+            return
+        with self._arrived:
+            self._values[node] = values
+            self._received.add(node)
+            self._arrived.notify_all()
+
+    def wait_for(self, nodes: set[int], timeout: float) -> set[int]:
+        """Wait until every node in ``nodes`` sent a TPDO since the last snapshot; the
+        nodes still missing at the timeout are returned."""
+        with self._arrived:
+            self._arrived.wait_for(lambda: nodes <= self._received, timeout=max(timeout, 0.0))
+            return nodes - self._received
+
+    def snapshot(self) -> Snapshot:
+        with self._lock:
+            v = dict(self._values)
+            received = frozenset(self._received)
+            self._received = set()
+        drives = []
+        for node in DRIVE_IDS:
+            d = v.get(node)
+            if d is None:
+                drives.append(DriveState(node))
+            else:
+                drives.append(DriveState(node, state_from_statusword(int(d["statusword"])),
+                                         d["torque_actual_value"], d["velocity_actual_value"]))
+        pump = v.get(PUMP_ID, {})
+        incl = tuple((v.get(n, {}).get("slope_lateral16", 0.0), v.get(n, {}).get("slope_long16", 0.0))
+                     for n in INCLINOMETER_IDS)
+        ranges, echoes = [], []
+        for n in ULTRASONIC_IDS:
+            u = v.get(n)
+            echo = bool(u and int(u["range_status"]) & 1)
+            echoes.append(echo)
+            ranges.append(u["range"] if echo else float("inf"))
+        bumpers = tuple(bool(int(v.get(n, {}).get("read_input_1h_to_8h", 0)) & 1) for n in BUMPER_IDS)
+        return Snapshot(
+            drives=tuple(drives),
+            pump_pitch=(pump.get("front_pitch_angle", 0.0), pump.get("rear_pitch_angle", 0.0)),
+            pump_pressure=pump.get("pressure", 0.0),
+            pump_mode=int(pump.get("pump_mode_actual", 0)),
+            inclinometers=incl,
+            ranges=(ranges[0], ranges[1]),
+            echoes=(echoes[0], echoes[1]),
+            bumpers=(bumpers[0], bumpers[1]),
+            received=received,
+        )
+
+    # --- commands -------------------------------------------------------------------------
+    def drive_rpdo(self, node: int, controlword: int, torque: float, velocity: float) -> tuple[int, bytes]:
+        layout = self._rpdo[node]
+        # Saturating (clip) on purpose: a too-large command becomes the largest one.
+        data = layout.encode({"controlword": controlword, "target_torque": torque,
+                              "target_velocity": velocity}, clip=True)
+        return layout.cob_id, data
+
+    def pump_rpdo(self, mode: PumpMode, target: float) -> tuple[int, bytes]:
+        layout = self._rpdo[PUMP_ID]
+        return layout.cob_id, layout.encode({"pump_mode": mode.value, "pitch_target": target}, clip=True)
+
+
+def controlword_for(state: State402, *, enable: bool, quick_stop: bool) -> int:
+    """The controlword a drive gets this tick."""
+    if quick_stop:
+        return CW_QUICK_STOP
+    if not enable:
+        return CW_SHUTDOWN
+    return enable_controlword(state)

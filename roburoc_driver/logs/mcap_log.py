@@ -1,0 +1,128 @@
+"""MCAP logs written with the ``mcap`` package, JSON messages with a JSON Schema per channel.
+
+Chunks are flushed to disk at least every ``flush_s`` seconds so that a SIGKILL loses at most
+about that much; :func:`read_messages` recovers what a killed writer left.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from mcap.exceptions import McapError
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from roburoc_driver.errors import ConfigError
+
+
+def _finite(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+class McapLog:
+    """Thread-safe JSON MCAP writer."""
+
+    def __init__(self, path: str | Path, *, profile: str = "", flush_s: float = 0.5) -> None:
+        self.path = Path(path)
+        try:
+            self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        except OSError as exc:
+            raise ConfigError(f"cannot write log {self.path}: {exc.strerror}") from None
+        self._writer = Writer(self._file, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
+        self._writer.start(profile=profile, library="roburoc")
+        self._lock = threading.Lock()
+        self._channels: dict[str, int] = {}
+        self._flush_s = flush_s
+        self._last_flush = time.monotonic()
+        self._closed = False
+        self.count = 0
+
+    def channel(self, topic: str, schema_name: str, schema: dict[str, Any]) -> int:
+        with self._lock:
+            if topic in self._channels:
+                return self._channels[topic]
+            sid = self._writer.register_schema(
+                name=schema_name, encoding="jsonschema", data=json.dumps(schema).encode()
+            )
+            cid = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+            self._channels[topic] = cid
+            return cid
+
+    def write(self, topic: str, message: dict[str, Any], log_time_ns: int | None = None) -> None:
+        try:
+            data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+        except ValueError:  # JSON has no inf/NaN: they are logged as null ("not available")
+            data = json.dumps(_finite(message), separators=(",", ":"), allow_nan=False).encode()
+        t = time.time_ns() if log_time_ns is None else log_time_ns
+        with self._lock:
+            if self._closed:
+                return
+            self._writer.add_message(
+                channel_id=self._channels[topic], log_time=t, publish_time=t, data=data
+            )
+            self.count += 1
+            now = time.monotonic()
+            if now - self._last_flush >= self._flush_s:
+                self._writer.flush()
+                self._last_flush = now
+
+    def close(self) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._writer.finish()
+            self._file.close()
+
+    def __enter__(self) -> McapLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class LogReadResult:
+    def __init__(self) -> None:
+        self.truncated = False
+
+
+def read_messages(
+    path: str | Path, topics: set[str] | None = None, result: LogReadResult | None = None
+) -> Iterator[tuple[str, int, dict[str, Any]]]:
+    """(topic, log_time_ns, message) in file order; a log cut short by a kill ends early
+    (``result.truncated`` is set) instead of raising."""
+    p = Path(path)
+    try:
+        f = open(p, "rb")  # noqa: SIM115
+    except OSError as exc:
+        raise ConfigError(f"cannot read log {p}: {exc.strerror}") from None
+    with f:
+        channels: dict[int, str] = {}
+        try:
+            from mcap.records import Channel, Message
+
+            for record in StreamReader(f, skip_magic=False).records:
+                if isinstance(record, Channel):
+                    channels[record.id] = record.topic
+                elif isinstance(record, Message):
+                    topic = channels.get(record.channel_id, "")
+                    if topics is None or topic in topics:
+                        yield topic, record.log_time, json.loads(record.data)
+        except (McapError, EOFError, ValueError, struct.error) as exc:
+            if result is not None:
+                result.truncated = True
+            if not channels:
+                raise ConfigError(f"{p} is not an MCAP file ({exc})") from None

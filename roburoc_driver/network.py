@@ -1,0 +1,235 @@
+"""NMT master: boot, identity check, SDO configuration, heartbeat and EMCY supervision.
+
+Every frame in and out passes :class:`FrameTap` (for the MCAP log and the measured bus load)
+before anything else sees it.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import can
+import canopen
+from canopen.sdo.exceptions import SdoError
+
+from roburoc_driver.errors import NetworkError
+from roburoc_driver.model.params import Params
+from roburoc_driver.protocol.nodes import NODES, NodeSpec, node_name
+from roburoc_driver.protocol.od import object_dictionary
+
+NMT_STATE_NAMES = {0: "INITIALISING", 4: "STOPPED", 5: "OPERATIONAL", 127: "PRE-OPERATIONAL"}
+EMCY_TEXT = {
+    0x8130: "heartbeat of the master lost",
+    0x8210: "PDO not processed (length error)",
+    0x8250: "RPDO timeout (watchdog)",
+    0x6320: "parameter error",
+}
+
+
+class FrameTap(can.Listener):
+    """Sees every received frame first; ``on_tx`` is called for every frame sent."""
+
+    def __init__(self) -> None:
+        self.sinks: list[Callable[[str, int, bytes, float], None]] = []
+        self.dlcs: list[int] = []
+        self._lock = threading.Lock()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self._record("rx", msg.arbitration_id, bytes(msg.data), msg.timestamp or time.time())
+
+    def on_tx(self, can_id: int, data: bytes) -> None:
+        self._record("tx", can_id, data, time.time())
+
+    def _record(self, direction: str, can_id: int, data: bytes, t: float) -> None:
+        with self._lock:
+            self.dlcs.append(len(data))
+        for sink in self.sinks:
+            sink(direction, can_id, data, t)
+
+    def take_dlcs(self) -> list[int]:
+        with self._lock:
+            out, self.dlcs = self.dlcs, []
+            return out
+
+
+class _TappedNetwork(canopen.Network):
+    def __init__(self, bus: can.BusABC, tap: FrameTap) -> None:
+        super().__init__(bus)
+        self.tap = tap
+
+    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
+        data = bytes(data)
+        self.tap.on_tx(can_id, data)
+        super().send_message(can_id, data, remote)
+
+
+@dataclass
+class NodeHealth:
+    spec: NodeSpec
+    nmt_state: int | None = None
+    last_heartbeat: float | None = None
+    booted: bool = False
+    errors: list[int] = field(default_factory=list)
+
+    def age(self, now: float) -> float | None:
+        return None if self.last_heartbeat is None else now - self.last_heartbeat
+
+
+class Master:
+    """The driver's side of the CANopen network."""
+
+    def __init__(self, bus: can.BusABC, params: Params) -> None:
+        self.params = params
+        self.tap = FrameTap()
+        self.network = _TappedNetwork(bus, self.tap)
+        self.network.listeners.insert(0, self.tap)
+        self.health = {spec.node_id: NodeHealth(spec) for spec in NODES}
+        self.remote: dict[int, canopen.RemoteNode] = {}
+        self.emcy_callbacks: list[Callable[[int, int, int], None]] = []
+        for spec in NODES:
+            node = canopen.RemoteNode(spec.node_id, object_dictionary(spec.device_type, spec.node_id))
+            node.sdo.RESPONSE_TIMEOUT = params.bus.sdo_timeout_s
+            self.network.add_node(node)
+            self.remote[spec.node_id] = node
+            self.network.subscribe(0x700 + spec.node_id, self._on_heartbeat)
+            self.network.subscribe(0x80 + spec.node_id, self._on_emcy)
+        self.network.notifier = can.Notifier(bus, self.network.listeners, 0.5)
+        self._next_heartbeat = 0.0
+
+    # --- supervision ----------------------------------------------------------------------
+    def _on_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        h = self.health[can_id - 0x700]
+        if not data:
+            return
+        h.nmt_state = data[0] & 0x7F
+        h.last_heartbeat = time.monotonic()
+        if data[0] == 0:
+            h.booted = True
+
+    def _on_emcy(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        if len(data) < 3:
+            return
+        node = can_id - 0x80
+        code = int.from_bytes(data[0:2], "little")
+        if code == 0:
+            return  # error reset / no error
+        self.health[node].errors.append(code)
+        for cb in self.emcy_callbacks:
+            cb(node, code, data[2])
+
+    def silent_nodes(self, now: float | None = None) -> list[NodeHealth]:
+        """Nodes whose heartbeat is older than ``heartbeat_misses`` periods."""
+        now = time.monotonic() if now is None else now
+        limit = self.params.bus.heartbeat_misses * self.params.bus.heartbeat_ms / 1000.0
+        return [h for h in self.health.values() if h.age(now) is None or h.age(now) > limit]
+
+    def not_operational(self) -> list[NodeHealth]:
+        return [h for h in self.health.values() if h.nmt_state is not None and h.nmt_state != 5]
+
+    # --- services -------------------------------------------------------------------------
+    def send(self, can_id: int, data: bytes) -> None:
+        self.network.send_message(can_id, data)
+
+    def send_sync(self) -> None:
+        self.network.send_message(0x80, b"")
+
+    def heartbeat(self, state: int = 5) -> None:
+        """Master heartbeat, paced by the wall clock whatever the loop rate."""
+        now = time.monotonic()
+        if now >= self._next_heartbeat:
+            self.network.send_message(0x700 + self.params.bus.master_node_id, bytes([state]))
+            self._next_heartbeat = now + self.params.bus.heartbeat_ms / 1000.0
+
+    # --- boot -----------------------------------------------------------------------------
+    def boot(self, *, period_s: float, drive_mode: int, progress: Callable[[str], None] = print) -> None:
+        """Reset, wait for all boot-ups, check identities, configure by SDO, start."""
+        deadline = time.monotonic() + self.params.bus.boot_timeout_s
+        for h in self.health.values():
+            h.booted = False
+        while True:
+            self.network.send_message(0x000, bytes([0x82, 0]))  # reset communication, all
+            resend = time.monotonic() + 1.0
+            while time.monotonic() < min(resend, deadline):
+                if all(h.booted for h in self.health.values()):
+                    break
+                time.sleep(0.01)
+            if all(h.booted for h in self.health.values()):
+                break
+            if time.monotonic() >= deadline:
+                missing = [f"{h.spec.name} ({h.spec.node_id})" for h in self.health.values() if not h.booted]
+                raise NetworkError(f"no boot-up from {', '.join(missing)} within "
+                                   f"{self.params.bus.boot_timeout_s:g} s")
+        progress(f"boot: all {len(self.health)} nodes sent boot-up")
+        for spec in NODES:
+            self._check_identity(spec)
+            self._configure(spec, period_s, drive_mode)
+        progress("boot: identities match the EDS files; nodes configured by SDO")
+        self.network.send_message(0x000, bytes([0x01, 0]))  # start remote nodes, all
+        self.heartbeat()
+
+    def _sdo(self, spec: NodeSpec, what: str, fn: Callable[[], object]) -> object:
+        try:
+            return fn()
+        except SdoError as exc:
+            raise NetworkError(f"{spec.name} (node {spec.node_id}): SDO {what} failed: {exc}") from None
+
+    def _check_identity(self, spec: NodeSpec) -> None:
+        node = self.remote[spec.node_id]
+        od = node.object_dictionary
+        for index, sub, label in ((0x1000, 0, "device type"), (0x1018, 1, "vendor id"),
+                                  (0x1018, 2, "product code")):
+            var = node.sdo[index] if sub == 0 else node.sdo[index][sub]
+            expected = od[index].default if sub == 0 else od[index][sub].default
+            got = self._sdo(spec, f"read {label}", lambda v=var: v.raw)
+            if got != expected:
+                raise NetworkError(
+                    f"{spec.name} (node {spec.node_id}): {label} 0x{got:08X} does not match "
+                    f"the EDS (0x{expected:08X}): wrong device on this node id?"
+                )
+
+    def _configure(self, spec: NodeSpec, period_s: float, drive_mode: int) -> None:
+        node = self.remote[spec.node_id]
+        b = self.params.bus
+        writes: list[tuple[str, object, int]] = [
+            ("heartbeat", node.sdo[0x1017], b.heartbeat_ms),
+            ("heartbeat consumer", node.sdo[0x1016][1],
+             (b.master_node_id << 16) | (b.heartbeat_ms * b.heartbeat_misses)),
+            ("cycle period", node.sdo[0x1006], int(round(period_s * 1e6))),
+        ]
+        if spec.device_type == "ultrasonic":
+            every = max(1, round(1.0 / period_s / self.params.sensors.ultrasonic_rate_hz))
+            writes.append(("TPDO1 transmission type", node.sdo[0x1800][2], min(every, 240)))
+        if spec.device_type == "drive":
+            factor = node.object_dictionary[0x6072].factor
+            writes.append(("max torque", node.sdo[0x6072], int(self.params.drive.peak_torque / factor)))
+            writes.append(("mode of operation", node.sdo[0x6060], drive_mode))
+        for what, var, value in writes:
+            self._sdo(spec, f"write {what}", lambda v=var, x=value: setattr(v, "raw", x))
+
+    def set_drive_mode(self, mode: int) -> None:
+        for spec in NODES:
+            if spec.device_type == "drive":
+                var = self.remote[spec.node_id].sdo[0x6060]
+                self._sdo(spec, "write mode of operation", lambda v=var: setattr(v, "raw", mode))
+
+    def stop_nodes(self) -> None:
+        """Back to PRE-OPERATIONAL: no more PDOs; drives stop (they leave OPERATIONAL)."""
+        try:
+            self.network.send_message(0x000, bytes([0x80, 0]))
+        except can.CanError:
+            pass
+
+    def close(self) -> None:
+        if self.network.notifier is not None:
+            self.network.notifier.stop(1.0)
+        try:
+            self.network.bus.shutdown()
+        except Exception:  # shutting down a broken remote connection must not mask the cause
+            pass
+
+
+def describe(node_id: int) -> str:
+    return f"{node_name(node_id)} (node {node_id})"

@@ -1,0 +1,185 @@
+"""Paths: ``line:length=L``, ``circle:radius=R``, ``sine:amplitude=A,wavelength=L,length=D``
+or a CSV file of ``x,y`` metres, resampled to a fine polyline with arc length, heading and
+curvature; a speed profile; and the projection of a pose onto the path (the reference).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path as FsPath
+
+import numpy as np
+
+from roburoc_driver.control.types import Reference
+from roburoc_driver.errors import ConfigError
+
+PATH_KINDS = {
+    "line": {"length": 5.0},
+    "circle": {"radius": 3.0},
+    "sine": {"amplitude": 1.0, "wavelength": 10.0, "length": 12.0},
+}
+STEP = 0.02  # m between resampled points
+
+
+@dataclass(frozen=True)
+class Path:
+    spec: str
+    xy: np.ndarray  # (n, 2)
+    s: np.ndarray  # (n,) arc length
+    heading: np.ndarray
+    curvature: np.ndarray
+
+    @property
+    def length(self) -> float:
+        return float(self.s[-1])
+
+    def point(self, s: float) -> tuple[float, float, float, float]:
+        """(x, y, heading, curvature) at arc length s; beyond the end the last tangent goes on."""
+        if s >= self.length:
+            d = s - self.length
+            h = float(self.heading[-1])
+            return (float(self.xy[-1, 0]) + d * math.cos(h), float(self.xy[-1, 1]) + d * math.sin(h), h, 0.0)
+        s = max(s, 0.0)
+        i = min(int(np.searchsorted(self.s, s, side="right")) - 1, len(self.s) - 2)
+        f = (s - self.s[i]) / max(self.s[i + 1] - self.s[i], 1e-12)
+        x, y = self.xy[i] + f * (self.xy[i + 1] - self.xy[i])
+        return float(x), float(y), float(self.heading[i]), float(self.curvature[i])
+
+    def project(self, x: float, y: float, s_hint: float, window: float = 2.0) -> tuple[float, float]:
+        """(s, signed lateral error, left positive) of the closest point near ``s_hint``."""
+        lo = int(np.searchsorted(self.s, s_hint - window))
+        hi = int(np.searchsorted(self.s, s_hint + window)) + 1
+        pts = self.xy[lo:hi]
+        d2 = ((pts - (x, y)) ** 2).sum(axis=1)
+        i = lo + int(np.argmin(d2))
+        # Refine on the segment after (or before) the closest vertex.
+        j = min(i, len(self.s) - 2)
+        a, b = self.xy[j], self.xy[j + 1]
+        ab = b - a
+        f = float(np.clip(np.dot((x, y) - a, ab) / max(np.dot(ab, ab), 1e-12), 0.0, 1.0))
+        p = a + f * ab
+        s = float(self.s[j] + f * (self.s[j + 1] - self.s[j]))
+        h = float(self.heading[j])
+        lat = -(x - p[0]) * math.sin(h) + (y - p[1]) * math.cos(h)
+        if j == len(self.s) - 2 and f >= 1.0:  # past the end: measure along the final tangent
+            s += (x - b[0]) * math.cos(h) + (y - b[1]) * math.sin(h)
+        return s, lat
+
+
+def _from_xy(spec: str, pts: np.ndarray) -> Path:
+    seg = np.diff(pts, axis=0)
+    keep = np.concatenate([[True], np.hypot(seg[:, 0], seg[:, 1]) > 1e-9])
+    pts = pts[keep]
+    if len(pts) < 2:
+        raise ConfigError(f"path {spec!r}: needs at least two distinct points")
+    seg = np.diff(pts, axis=0)
+    ds = np.hypot(seg[:, 0], seg[:, 1])
+    s = np.concatenate([[0.0], np.cumsum(ds)])
+    # Resample uniformly so curvature by finite differences is well behaved.
+    n = max(int(math.ceil(s[-1] / STEP)) + 1, 2)
+    su = np.linspace(0.0, s[-1], n)
+    xy = np.column_stack([np.interp(su, s, pts[:, 0]), np.interp(su, s, pts[:, 1])])
+    d = np.gradient(xy, su, axis=0)
+    heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    curvature = np.gradient(heading, su)
+    return Path(spec, xy, su, heading, curvature)
+
+
+def _params(kind: str, rest: str, spec: str) -> dict[str, float]:
+    values = dict(PATH_KINDS[kind])
+    for part in filter(None, rest.split(",")):
+        key, eq, raw = part.partition("=")
+        key = key.strip()
+        if not eq or key not in values:
+            raise ConfigError(f"bad path {spec!r}: {kind} takes {', '.join(f'{k}=' for k in PATH_KINDS[kind])}")
+        try:
+            values[key] = float(raw)
+        except ValueError:
+            raise ConfigError(f"bad path {spec!r}: {key} must be a number") from None
+        if not math.isfinite(values[key]):
+            raise ConfigError(f"bad path {spec!r}: {key} must be finite")
+    return values
+
+
+def parse_path(spec: str) -> Path:
+    kind, _, rest = spec.partition(":")
+    if kind in PATH_KINDS:
+        v = _params(kind, rest, spec)
+        if kind == "line":
+            if not 0.1 <= v["length"] <= 1000:
+                raise ConfigError(f"bad path {spec!r}: length must be in [0.1, 1000] m")
+            x = np.linspace(0.0, v["length"], 50)
+            return _from_xy(spec, np.column_stack([x, np.zeros_like(x)]))
+        if kind == "circle":
+            r = v["radius"]
+            if not 0.5 <= abs(r) <= 500:
+                raise ConfigError(f"bad path {spec!r}: |radius| must be in [0.5, 500] m")
+            a = np.linspace(0.0, 2 * math.pi, max(int(abs(r) * 2 * math.pi / STEP), 64))
+            return _from_xy(spec, np.column_stack([r * np.sin(a), r * (1 - np.cos(a))]))
+        if not (0.2 <= v["wavelength"] <= 1000 and 0.1 <= v["length"] <= 1000 and abs(v["amplitude"]) <= 100):
+            raise ConfigError(f"bad path {spec!r}: need wavelength in [0.2, 1000], length in [0.1, 1000]")
+        x = np.linspace(0.0, v["length"], max(int(v["length"] / STEP), 50))
+        return _from_xy(spec, np.column_stack([x, v["amplitude"] * np.sin(2 * math.pi * x / v["wavelength"])]))
+    p = FsPath(spec)
+    if p.suffix.lower() == ".csv" or p.is_file():
+        return _from_csv(p)
+    raise ConfigError(f"bad path {spec!r}: expected line:, circle:, sine: or a CSV file of x,y")
+
+
+def _from_csv(p: FsPath) -> Path:
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ConfigError(f"cannot read path file {p}: {exc.strerror}") from None
+    rows = []
+    for lineno, row in enumerate(csv.reader(text.splitlines()), 1):
+        if not row or row[0].strip().startswith("#"):
+            continue
+        try:
+            x, y = float(row[0]), float(row[1])
+        except (ValueError, IndexError):
+            if lineno == 1 and not rows:
+                continue  # a header line
+            raise ConfigError(f"{p}:{lineno}: expected two numbers x,y, got {','.join(row)!r}") from None
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ConfigError(f"{p}:{lineno}: coordinates must be finite")
+        rows.append((x, y))
+    if len(rows) < 2:
+        raise ConfigError(f"{p}: a path needs at least two x,y rows")
+    return _from_xy(str(p), np.array(rows, dtype=float))
+
+
+@dataclass(frozen=True)
+class SpeedProfile:
+    cruise: float
+    accel: float
+    lateral_accel: float = 1.0  # m/s^2
+
+    def at(self, path: Path, s: float, curvature: float) -> float:
+        remaining = max(path.length - s, 0.0)
+        v = min(self.cruise, math.sqrt(2 * self.accel * remaining))
+        if abs(curvature) > 1e-6:
+            v = min(v, math.sqrt(self.lateral_accel / abs(curvature)))
+        if remaining > 0.01:
+            v = max(v, min(0.05, self.cruise))  # creep the last centimetres
+        return v
+
+
+class Planner:
+    """Turns the estimate into the reference the controllers follow."""
+
+    def __init__(self, path: Path, profile: SpeedProfile, goal_tolerance: float = 0.02) -> None:
+        self.path = path
+        self.profile = profile
+        self.goal_tolerance = goal_tolerance
+        self.s = 0.0
+
+    def reference(self, x: float, y: float) -> Reference:
+        s, lat = self.path.project(x, y, self.s)
+        self.s = max(self.s, s) if s < self.path.length else s
+        px, py, heading, curvature = self.path.point(self.s)
+        done = self.s >= self.path.length - self.goal_tolerance
+        speed = 0.0 if done else self.profile.at(self.path, self.s, curvature)
+        return Reference(self.s, px, py, heading, curvature, speed, lat, done)

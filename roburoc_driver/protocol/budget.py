@@ -1,0 +1,59 @@
+"""Bus budget from the EDS PDO layouts: worst-case bits per frame and load at a loop rate."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from roburoc_driver.protocol.nodes import NODES
+from roburoc_driver.protocol.pdo import pdo_layouts
+
+
+def frame_bits_worst(dlc: int) -> int:
+    """Bits on the wire of a classical 11-bit-id data frame with worst-case bit stuffing.
+
+    47 fixed bits (SOF..IFS) + 8n data bits + at most one stuff bit per 4 bits over the
+    34 + 8n stuffable bits (SOF through CRC): the 135-bit 8-byte frame of DESIGN.md.
+    """
+    if not 0 <= dlc <= 8:
+        raise ValueError(f"classical CAN carries 0-8 bytes, not {dlc}")
+    return 47 + 8 * dlc + (34 + 8 * dlc - 1) // 4
+
+
+@dataclass(frozen=True)
+class BudgetLine:
+    what: str
+    frames_per_s: float
+    bits_per_frame: int
+
+    @property
+    def bits_per_s(self) -> float:
+        return self.frames_per_s * self.bits_per_frame
+
+
+def traffic(rate_hz: float, heartbeat_ms: int = 100, ultrasonic_hz: float = 20.0) -> list[BudgetLine]:
+    """Every periodic frame on the bus at loop rate ``rate_hz`` (SYNC, PDOs, heartbeats)."""
+    lines = [BudgetLine("SYNC", rate_hz, frame_bits_worst(0))]
+    for node in NODES:
+        for name, layout in pdo_layouts(node.device_type, node.node_id).items():
+            if layout.transmission_type == 0 or 1 <= layout.transmission_type <= 240:
+                if node.device_type == "ultrasonic" and name.startswith("tpdo"):
+                    per_s = min(rate_hz, ultrasonic_hz)  # the driver sets every Nth SYNC
+                else:
+                    per_s = rate_hz / max(layout.transmission_type, 1)
+            else:  # event-driven: the event timer, plus changes (rare, not budgeted)
+                per_s = 1000.0 / layout.event_timer_ms if layout.event_timer_ms else 0.0
+            lines.append(BudgetLine(f"{node.name}.{name}", per_s, frame_bits_worst(layout.dlc)))
+    # Heartbeats of 14 nodes and the master, one byte each.
+    lines.append(BudgetLine("heartbeats", 15 * 1000.0 / heartbeat_ms, frame_bits_worst(1)))
+    return lines
+
+
+def load_percent(rate_hz: float, bitrate: int = 1_000_000, **kw: float) -> float:
+    return 100.0 * sum(line.bits_per_s for line in traffic(rate_hz, **kw)) / bitrate
+
+
+def measured_load_percent(dlcs: list[int], seconds: float, bitrate: int = 1_000_000) -> float:
+    """Bus load of frames actually seen (their DLCs) over ``seconds``, worst-case stuffing."""
+    if seconds <= 0:
+        return 0.0
+    return 100.0 * sum(frame_bits_worst(d) for d in dlcs) / seconds / bitrate

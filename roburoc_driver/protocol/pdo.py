@@ -1,0 +1,134 @@
+"""PDO layouts compiled from the EDS mapping objects, with strict scaled encoding.
+
+A :class:`PdoLayout` is built once from the object dictionary (0x1400/0x1600 for RPDOs,
+0x1800/0x1A00 for TPDOs) and turns physical values into frame bytes and back with one
+precompiled ``struct``: the scale factor lives only in the EDS ``Factor`` key.
+"""
+
+from __future__ import annotations
+
+import functools
+import struct
+from dataclasses import dataclass
+
+from canopen.objectdictionary import ObjectDictionary
+
+from roburoc_driver.errors import EncodeError, ProtocolError
+from roburoc_driver.protocol.od import key_of, object_dictionary, variable
+
+# CANopen data type -> (struct code, bits, signed)
+_TYPES = {
+    0x1: ("B", 8, False),  # BOOLEAN
+    0x2: ("b", 8, True),
+    0x3: ("h", 16, True),
+    0x4: ("i", 32, True),
+    0x5: ("B", 8, False),
+    0x6: ("H", 16, False),
+    0x7: ("I", 32, False),
+}
+
+
+@dataclass(frozen=True)
+class PdoEntry:
+    key: str
+    index: int
+    subindex: int
+    bits: int
+    factor: float
+    lo: int
+    hi: int
+
+
+@dataclass(frozen=True)
+class PdoLayout:
+    """One PDO: its COB-ID, transmission type and mapped entries in frame order."""
+
+    name: str  # e.g. "tpdo1"
+    cob_id: int
+    transmission_type: int
+    event_timer_ms: int
+    entries: tuple[PdoEntry, ...]
+    fmt: str
+
+    @property
+    def dlc(self) -> int:
+        return sum(e.bits for e in self.entries) // 8
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        return tuple(e.key for e in self.entries)
+
+    def encode_raw(self, raw: dict[str, int]) -> bytes:
+        values = []
+        for e in self.entries:
+            v = raw[e.key]
+            if not e.lo <= v <= e.hi:
+                raise EncodeError(f"{self.name}.{e.key}: raw value {v} outside [{e.lo}, {e.hi}]")
+            values.append(v)
+        return struct.pack(self.fmt, *values)
+
+    def encode(self, values: dict[str, float], *, clip: bool = False) -> bytes:
+        """Physical values (SI, per the EDS Factor) to frame bytes.
+
+        Strict by default: a value that does not fit raises :class:`EncodeError`. ``clip``
+        saturates instead, for commands where saturation is the safe behaviour.
+        """
+        out = []
+        for e in self.entries:
+            v = values[e.key]
+            raw = round(v / e.factor) if e.factor != 1.0 else int(round(v))
+            if not e.lo <= raw <= e.hi:
+                if not clip or v != v:
+                    raise EncodeError(
+                        f"{self.name}.{e.key}: {v} does not fit ({e.lo * e.factor:g} .. "
+                        f"{e.hi * e.factor:g})"
+                    )
+                raw = min(max(raw, e.lo), e.hi)
+            out.append(raw)
+        return struct.pack(self.fmt, *out)
+
+    def decode_raw(self, data: bytes) -> dict[str, int]:
+        if len(data) != self.dlc:
+            raise ProtocolError(f"{self.name}: expected {self.dlc} bytes, got {len(data)}")
+        return dict(zip(self.keys, struct.unpack(self.fmt, data), strict=True))
+
+    def decode(self, data: bytes) -> dict[str, float]:
+        if len(data) != self.dlc:
+            raise ProtocolError(f"{self.name}: expected {self.dlc} bytes, got {len(data)}")
+        raw = struct.unpack(self.fmt, data)
+        return {e.key: r * e.factor for e, r in zip(self.entries, raw, strict=True)}
+
+
+def _layout(od: ObjectDictionary, name: str, comm: int, mapping: int) -> PdoLayout:
+    cob_id = variable(od, comm, 1).default & 0x7FF
+    ttype = variable(od, comm, 2).default
+    event = variable(od, comm, 5).default if 5 in od[comm] else 0
+    count = variable(od, mapping, 0).default
+    entries, fmt = [], "<"
+    for i in range(1, count + 1):
+        word = variable(od, mapping, i).default
+        index, sub, bits = word >> 16, (word >> 8) & 0xFF, word & 0xFF
+        var = variable(od, index, sub)
+        if var.data_type not in _TYPES:
+            raise ProtocolError(f"{name}: 0x{index:04X}:{sub} has unmappable type")
+        code, tbits, signed = _TYPES[var.data_type]
+        if bits != tbits:
+            raise ProtocolError(f"{name}: 0x{index:04X}:{sub} mapped as {bits} bits, is {tbits}")
+        lo, hi = (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if signed else (0, (1 << bits) - 1)
+        factor = float(getattr(var, "factor", 1) or 1)
+        entries.append(PdoEntry(key_of(var), index, sub, bits, factor, lo, hi))
+        fmt += code
+    return PdoLayout(name, cob_id, ttype, event, tuple(entries), fmt)
+
+
+@functools.cache
+def pdo_layouts(device_type: str, node_id: int) -> dict[str, PdoLayout]:
+    """Every PDO of the device as mapped in its EDS, keyed 'rpdo1'.. / 'tpdo1'.."""
+    od = object_dictionary(device_type, node_id)
+    out = {}
+    for n in range(4):
+        if 0x1400 + n in od and 0x1600 + n in od:
+            out[f"rpdo{n + 1}"] = _layout(od, f"rpdo{n + 1}", 0x1400 + n, 0x1600 + n)
+        if 0x1800 + n in od and 0x1A00 + n in od:
+            out[f"tpdo{n + 1}"] = _layout(od, f"tpdo{n + 1}", 0x1800 + n, 0x1A00 + n)
+    return out
