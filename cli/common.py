@@ -41,7 +41,10 @@ def handle_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 def bus_option(fn: Callable[..., Any]) -> Callable[..., Any]:
     return click.option(
-        "--bus", "bus", metavar="SPEC", default=None,
+        "--bus",
+        "bus",
+        metavar="SPEC",
+        default=None,
         help="socketcan:CHANNEL, remote:ws://127.0.0.1:PORT or virtual:NAME. Default: "
         "python-can's configuration (CAN_INTERFACE/CAN_CHANNEL, ~/.canrc), else socketcan:vcan0 "
         "if it exists, else remote:ws://127.0.0.1:54701 (served by `roburoc emulate`).",
@@ -49,26 +52,61 @@ def bus_option(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 
 def params_option(fn: Callable[..., Any]) -> Callable[..., Any]:
-    return click.option("--params", "params_file", metavar="FILE", default=None,
-                        help="Parameter TOML file (default: the shipped RobuROC6 parameters).")(fn)
+    return click.option(
+        "--params",
+        "params_file",
+        metavar="FILE",
+        default=None,
+        help="Parameter TOML file (default: the shipped RobuROC6 parameters).",
+    )(fn)
 
 
 def run_options(fn: Callable[..., Any]) -> Callable[..., Any]:
     """Options shared by `sim` and `drive`."""
     options = [
-        click.option("--scene", default="flat", show_default=True, metavar="SPEC",
-                     help="NAME[:key=value,...] (flat, step, stairs, sine-ground, friction) or a "
-                     "scene TOML file; every scene takes mu=M and patch_mu=P,patch_x=X,patch_length=L."),
-        click.option("--path", "path_spec", default="line:length=5", show_default=True, metavar="SPEC",
-                     help="line:length=L, circle:radius=R, sine:amplitude=A,wavelength=L,length=D "
-                     "or a CSV file of x,y metres."),
-        click.option("--controller", default="kinematic", show_default=True, help="Path-following controller."),
-        click.option("--speed", type=float, default=1.0, show_default=True, help="Cruise speed, m/s."),
-        click.option("--duration", type=float, default=60.0, show_default=True,
-                     help="Longest time to drive, s (the run ends earlier at the path's end)."),
-        click.option("--rate", type=float, default=100.0, show_default=True,
-                     help="Control loop rate, Hz (1-500)."),
-        click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of text."),
+        click.option(
+            "--scene",
+            default="flat",
+            show_default=True,
+            metavar="SPEC",
+            help="NAME[:key=value,...] (flat, step, stairs, sine-ground, friction) or a "
+            "scene TOML file; every scene takes mu=M and patch_mu=P,patch_x=X,patch_length=L.",
+        ),
+        click.option(
+            "--path",
+            "path_spec",
+            default="line:length=5",
+            show_default=True,
+            metavar="SPEC",
+            help="line:length=L, circle:radius=R, sine:amplitude=A,wavelength=L,length=D "
+            "or a CSV file of x,y metres.",
+        ),
+        click.option(
+            "--controller",
+            default="kinematic",
+            show_default=True,
+            help="Path-following controller.",
+        ),
+        click.option(
+            "--speed", type=float, default=1.0, show_default=True, help="Cruise speed, m/s."
+        ),
+        click.option(
+            "--duration",
+            type=float,
+            default=60.0,
+            show_default=True,
+            help="Longest time to drive, s (the run ends earlier at the path's end).",
+        ),
+        click.option(
+            "--rate",
+            type=float,
+            default=100.0,
+            show_default=True,
+            help="Control loop rate, Hz (1-500).",
+        ),
+        click.option(
+            "--json", "as_json", is_flag=True, help="Print one JSON object instead of text."
+        ),
     ]
     for opt in reversed(options):
         fn = opt(fn)

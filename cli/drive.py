@@ -20,13 +20,28 @@ from cli.common import (
 @bus_option
 @params_option
 @run_options
-@click.option("--clock", type=click.Choice(("realtime", "lockstep")), default="realtime",
-              show_default=True, help="How the emulator on the bus runs (lockstep: wait for every TPDO).")
+@click.option(
+    "--clock",
+    type=click.Choice(("realtime", "lockstep")),
+    default="realtime",
+    show_default=True,
+    help="How the emulator on the bus runs (lockstep: wait for every TPDO).",
+)
 @click.option("--log", "log_path", metavar="FILE", default=None, help="Write the driver MCAP here.")
 @handle_errors
-def drive(bus: str | None, params_file: str | None, scene: str, path_spec: str, controller: str,
-          speed: float, duration: float, rate: float, as_json: bool, clock: str,
-          log_path: str | None) -> None:
+def drive(
+    bus: str | None,
+    params_file: str | None,
+    scene: str,
+    path_spec: str,
+    controller: str,
+    speed: float,
+    duration: float,
+    rate: float,
+    as_json: bool,
+    clock: str,
+    log_path: str | None,
+) -> None:
     """Boot the CANopen network, follow a path in the real-time loop, stop safely.
 
     Exit codes: 0 done, 1 failed (bus, boot), 2 bad option or file, 3 ended in a safe stop.

@@ -12,19 +12,45 @@ from firmware_emulator.launch import READY
 
 
 @click.command()
-@click.option("--scene", default="flat", show_default=True, metavar="SPEC",
-              help="NAME[:key=value,...] or a scene TOML file (see `roburoc sim --help`).")
+@click.option(
+    "--scene",
+    default="flat",
+    show_default=True,
+    metavar="SPEC",
+    help="NAME[:key=value,...] or a scene TOML file (see `roburoc sim --help`).",
+)
 @params_option
-@click.option("--clock", type=click.Choice(CLOCKS), default="realtime", show_default=True,
-              help="realtime: physics paced by the wall clock. lockstep: one SYNC period per SYNC.")
+@click.option(
+    "--clock",
+    type=click.Choice(CLOCKS),
+    default="realtime",
+    show_default=True,
+    help="realtime: physics paced by the wall clock. lockstep: one SYNC period per SYNC.",
+)
 @bus_option
-@click.option("--log", "log_path", metavar="FILE", default=None,
-              help="Write ground truth (/truth/state) to this MCAP file.")
-@click.option("--fault", "faults", multiple=True, metavar="SPEC",
-              help="Inject a fault: silence:node=ID|NAME,at=SECONDS (after the node is operational).")
+@click.option(
+    "--log",
+    "log_path",
+    metavar="FILE",
+    default=None,
+    help="Write ground truth (/truth/state) to this MCAP file.",
+)
+@click.option(
+    "--fault",
+    "faults",
+    multiple=True,
+    metavar="SPEC",
+    help="Inject a fault: silence:node=ID|NAME,at=SECONDS (after the node is operational).",
+)
 @handle_errors
-def emulate(scene: str, params_file: str | None, clock: str, bus: str | None, log_path: str | None,
-            faults: tuple[str, ...]) -> None:
+def emulate(
+    scene: str,
+    params_file: str | None,
+    clock: str,
+    bus: str | None,
+    log_path: str | None,
+    faults: tuple[str, ...],
+) -> None:
     """Run the 14 firmware nodes of RobuROC6 around a pybullet world.
 
     With the default transport the bus is served with python-can-remote on 127.0.0.1 only;

@@ -13,9 +13,19 @@ from cli.common import bus_option, handle_errors, params_option, print_json
 @click.command()
 @bus_option
 @params_option
-@click.option("--listen", type=float, default=1.0, show_default=True,
-              help="Seconds to listen for heartbeats and EMCY.")
-@click.option("--json", "as_json", is_flag=True, help="A JSON list of {id, name, state, heartbeat_age_s, errors}.")
+@click.option(
+    "--listen",
+    type=float,
+    default=1.0,
+    show_default=True,
+    help="Seconds to listen for heartbeats and EMCY.",
+)
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help="A JSON list of {id, name, state, heartbeat_age_s, errors}.",
+)
 @handle_errors
 def nodes(bus: str | None, params_file: str | None, listen: float, as_json: bool) -> None:
     """List the 14 nodes: id, name, NMT state, heartbeat age, errors (EMCY seen and the
@@ -50,12 +60,17 @@ def nodes(bus: str | None, params_file: str | None, listen: float, as_json: bool
                         errors.append(f"0x{last & 0xFFFF:04X}")
                 except canopen.sdo.exceptions.SdoError:
                     errors.append("no SDO answer")
-            rows.append({
-                "id": h.spec.node_id, "name": h.spec.name,
-                "state": NMT_STATE_NAMES.get(h.nmt_state, "MISSING") if age is not None else "MISSING",
-                "heartbeat_age_s": None if age is None else round(age, 3),
-                "errors": errors,
-            })
+            rows.append(
+                {
+                    "id": h.spec.node_id,
+                    "name": h.spec.name,
+                    "state": NMT_STATE_NAMES.get(h.nmt_state, "MISSING")
+                    if age is not None
+                    else "MISSING",
+                    "heartbeat_age_s": None if age is None else round(age, 3),
+                    "errors": errors,
+                }
+            )
     finally:
         master.close()
     if as_json:
@@ -64,6 +79,7 @@ def nodes(bus: str | None, params_file: str | None, listen: float, as_json: bool
         click.echo(f"{'id':>3}  {'name':<20} {'state':<16} {'heartbeat age':>13}  errors")
         for r in rows:
             age = "-" if r["heartbeat_age_s"] is None else f"{r['heartbeat_age_s']:.3f} s"
-            click.echo(f"{r['id']:>3}  {r['name']:<20} {r['state']:<16} {age:>13}  {', '.join(r['errors']) or '-'}")
+            errors = ", ".join(r["errors"]) or "-"
+            click.echo(f"{r['id']:>3}  {r['name']:<20} {r['state']:<16} {age:>13}  {errors}")
     if any(r["state"] == "MISSING" for r in rows):
         sys.exit(1)

@@ -12,18 +12,46 @@ from cli.common import EXIT_SAFE_STOP, handle_errors, params_option, print_json,
 @click.command()
 @run_options
 @params_option
-@click.option("--clock", type=click.Choice(("realtime", "lockstep")), default="realtime",
-              show_default=True, help="realtime: hardware-like timing. lockstep: deterministic, fast.")
-@click.option("--bus", "bus", metavar="SPEC", default=None,
-              help="socketcan:CHANNEL or remote:ws://127.0.0.1:PORT. Default: python-can's "
-              "configuration, else vcan0 if present, else python-can-remote on a free 127.0.0.1 port.")
-@click.option("--out", metavar="DIR", default=None, help="Run directory (default runs/<timestamp>).")
-@click.option("--fault", "faults", multiple=True, metavar="SPEC",
-              help="Passed to the emulator: silence:node=ID|NAME,at=SECONDS.")
+@click.option(
+    "--clock",
+    type=click.Choice(("realtime", "lockstep")),
+    default="realtime",
+    show_default=True,
+    help="realtime: hardware-like timing. lockstep: deterministic, fast.",
+)
+@click.option(
+    "--bus",
+    "bus",
+    metavar="SPEC",
+    default=None,
+    help="socketcan:CHANNEL or remote:ws://127.0.0.1:PORT. Default: python-can's "
+    "configuration, else vcan0 if present, else python-can-remote on a free 127.0.0.1 port.",
+)
+@click.option(
+    "--out", metavar="DIR", default=None, help="Run directory (default runs/<timestamp>)."
+)
+@click.option(
+    "--fault",
+    "faults",
+    multiple=True,
+    metavar="SPEC",
+    help="Passed to the emulator: silence:node=ID|NAME,at=SECONDS.",
+)
 @handle_errors
-def sim(scene: str, path_spec: str, controller: str, speed: float, duration: float, rate: float,
-        as_json: bool, params_file: str | None, clock: str, bus: str | None, out: str | None,
-        faults: tuple[str, ...]) -> None:
+def sim(
+    scene: str,
+    path_spec: str,
+    controller: str,
+    speed: float,
+    duration: float,
+    rate: float,
+    as_json: bool,
+    params_file: str | None,
+    clock: str,
+    bus: str | None,
+    out: str | None,
+    faults: tuple[str, ...],
+) -> None:
     """Run the emulator as a child process and the driver against it over the bus.
 
     Writes RUN_DIR/driver.mcap, RUN_DIR/emulator.mcap and RUN_DIR/summary.json and prints a
@@ -44,7 +72,9 @@ def sim(scene: str, path_spec: str, controller: str, speed: float, duration: flo
     parse_scene(scene, params.physics.ground_mu)
     path = parse_path(path_spec)
     if controller not in controller_names():
-        raise ConfigError(f"unknown controller {controller!r}: choose one of {', '.join(controller_names())}")
+        raise ConfigError(
+            f"unknown controller {controller!r}: choose one of {', '.join(controller_names())}"
+        )
     for f in faults:
         parse_fault(f)
     if not 1 <= rate <= params.loop.max_rate_hz:
@@ -63,9 +93,23 @@ def sim(scene: str, path_spec: str, controller: str, speed: float, duration: flo
     if as_json:
         print_json(summary)
     else:
-        keys = ("distance_m", "final_x_m", "final_y_m", "lateral_error_rms_m", "lateral_error_max_m",
-                "ticks", "lateness_p50_ms", "lateness_p99_ms", "lateness_max_ms", "overruns",
-                "bus_load_percent", "safe_stops", "completed", "real_time_factor", "run_dir")
+        keys = (
+            "distance_m",
+            "final_x_m",
+            "final_y_m",
+            "lateral_error_rms_m",
+            "lateral_error_max_m",
+            "ticks",
+            "lateness_p50_ms",
+            "lateness_p99_ms",
+            "lateness_max_ms",
+            "overruns",
+            "bus_load_percent",
+            "safe_stops",
+            "completed",
+            "real_time_factor",
+            "run_dir",
+        )
         click.echo("summary:")
         for k in keys:
             v = summary[k]

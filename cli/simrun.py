@@ -36,8 +36,10 @@ def choose_bus(text: str | None) -> BusSpec:
     if text:
         spec = parse_bus_spec(text)
         if spec.interface == "virtual":
-            raise ConfigError("sim runs the emulator in another process: a virtual bus cannot "
-                              "reach it; use remote:ws://127.0.0.1:PORT or socketcan:CHANNEL")
+            raise ConfigError(
+                "sim runs the emulator in another process: a virtual bus cannot "
+                "reach it; use remote:ws://127.0.0.1:PORT or socketcan:CHANNEL"
+            )
         return spec
     spec = default_bus_spec()
     if spec.interface == "remote" and spec.source == "default":
@@ -61,11 +63,23 @@ def make_run_dir(out: str | None) -> FsPath:
     return d
 
 
-def simulate(setup: SimSetup, progress: Callable[[str], None], faults: tuple[str, ...] = (),
-             keep_dir_on_error: bool = True) -> tuple[RunResult, dict]:
+def simulate(
+    setup: SimSetup,
+    progress: Callable[[str], None],
+    faults: tuple[str, ...] = (),
+    keep_dir_on_error: bool = True,
+) -> tuple[RunResult, dict]:
     d = setup.run_dir
-    args = ["--scene", setup.scene, "--clock", setup.cfg.clock, "--bus", str(setup.bus),
-            "--log", str(d / "emulator.mcap")]
+    args = [
+        "--scene",
+        setup.scene,
+        "--clock",
+        setup.cfg.clock,
+        "--bus",
+        str(setup.bus),
+        "--log",
+        str(d / "emulator.mcap"),
+    ]
     if setup.params_file:
         args += ["--params", setup.params_file]
     for f in faults:
@@ -73,15 +87,25 @@ def simulate(setup: SimSetup, progress: Callable[[str], None], faults: tuple[str
     try:
         with EmulatorProcess(args) as emu:
             progress(f"emulator started (pid {emu.proc.pid}) on {setup.bus}")
-            result = run_driver(setup.params, setup.bus, setup.cfg, str(d / "driver.mcap"), progress)
+            result = run_driver(
+                setup.params, setup.bus, setup.cfg, str(d / "driver.mcap"), progress
+            )
     except BaseException:
         if not keep_dir_on_error:
             shutil.rmtree(d, ignore_errors=True)
         raise
     truth = load_truth(d / "emulator.mcap")
-    summary = {**result.summary(), **tracking_metrics(truth, setup.cfg.path), "run_dir": str(d),
-               "scene": setup.scene, "path": setup.cfg.path.spec, "controller": setup.cfg.controller,
-               "speed": setup.cfg.speed, "rate_hz": setup.cfg.rate_hz, "clock": setup.cfg.clock,
-               "bus": str(setup.bus)}
+    summary = {
+        **result.summary(),
+        **tracking_metrics(truth, setup.cfg.path),
+        "run_dir": str(d),
+        "scene": setup.scene,
+        "path": setup.cfg.path.spec,
+        "controller": setup.cfg.controller,
+        "speed": setup.cfg.speed,
+        "rate_hz": setup.cfg.rate_hz,
+        "clock": setup.cfg.clock,
+        "bus": str(setup.bus),
+    }
     (d / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True))
     return result, summary

@@ -129,8 +129,12 @@ class Emulator:
             raise BusError(
                 f"cannot serve on 127.0.0.1:{port}: {exc.strerror} (another emulator running?)"
             ) from None
-        t = threading.Thread(target=self._server.serve_forever, kwargs={"poll_interval": 0.1},
-                             name="remote-server", daemon=True)
+        t = threading.Thread(
+            target=self._server.serve_forever,
+            kwargs={"poll_interval": 0.1},
+            name="remote-server",
+            daemon=True,
+        )
         t.start()
         return can.Bus(interface="virtual", channel=channel)
 
@@ -165,7 +169,9 @@ class Emulator:
         self.network.notifier = can.Notifier(self.bus, self.network.listeners, 0.5)
         for node in self.nodes:
             node.boot()
-        self._event("boot", f"{len(self.nodes)} nodes, scene {self.scene.spec()}, clock {self.clock}")
+        self._event(
+            "boot", f"{len(self.nodes)} nodes, scene {self.scene.spec()}, clock {self.clock}"
+        )
         for target, name in ((self._service, "service"), (self._physics, "physics")):
             t = threading.Thread(target=self._guard(target), name=name, daemon=True)
             t.start()
@@ -179,6 +185,7 @@ class Emulator:
                 log.exception("emulator thread crashed")
                 self.error = exc
                 self._stop.set()
+
         return run
 
     # --- bus callbacks --------------------------------------------------------------------
@@ -202,7 +209,10 @@ class Emulator:
                 node.service(now)
             for fault in list(self.faults):
                 node = self.nodes[fault.node_id - 1]
-                if node.operational_since is not None and self.ctx.now() - node.operational_since >= fault.at:
+                if (
+                    node.operational_since is not None
+                    and self.ctx.now() - node.operational_since >= fault.at
+                ):
                     node.silence()
                     self.faults.remove(fault)
                     self._event("fault", f"{node.spec.name} (node {fault.node_id}) silenced")

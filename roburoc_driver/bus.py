@@ -86,13 +86,12 @@ def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC
     kwargs: dict[str, object] = {}
     if spec.interface == "virtual":
         kwargs["receive_own_messages"] = receive_own_messages
-    if spec.interface == "socketcan":
-        if not os.path.exists(f"/sys/class/net/{spec.channel}"):
-            raise BusError(
-                f"socketcan interface {spec.channel!r} does not exist (this kernel "
-                f"{'has no SocketCAN' if not os.path.exists('/proc/net/can') else 'lacks it'}); "
-                "use --bus remote:ws://127.0.0.1:PORT"
-            )
+    if spec.interface == "socketcan" and not os.path.exists(f"/sys/class/net/{spec.channel}"):
+        raise BusError(
+            f"socketcan interface {spec.channel!r} does not exist (this kernel "
+            f"{'has no SocketCAN' if not os.path.exists('/proc/net/can') else 'lacks it'}); "
+            "use --bus remote:ws://127.0.0.1:PORT"
+        )
     try:
         return can.Bus(interface=spec.interface, channel=spec.channel, **kwargs)
     except Exception as exc:  # python-can raises many types (OSError, CanError, ...)

@@ -77,10 +77,19 @@ class RunResult:
 
 
 class Loop:
-    def __init__(self, params: Params, master: Master, devices: Devices, cfg: RunConfig,
-                 log: DriverLog | None, progress: Callable[[str], None]) -> None:
+    def __init__(
+        self,
+        params: Params,
+        master: Master,
+        devices: Devices,
+        cfg: RunConfig,
+        log: DriverLog | None,
+        progress: Callable[[str], None],
+    ) -> None:
         if not 1.0 <= cfg.rate_hz <= params.loop.max_rate_hz:
-            raise ConfigError(f"--rate must be in [1, {params.loop.max_rate_hz:g}] Hz, got {cfg.rate_hz:g}")
+            raise ConfigError(
+                f"--rate must be in [1, {params.loop.max_rate_hz:g}] Hz, got {cfg.rate_hz:g}"
+            )
         self.p, self.master, self.devices, self.cfg, self.log = params, master, devices, cfg, log
         self.progress = progress
         self.T = 1.0 / cfg.rate_hz
@@ -99,7 +108,9 @@ class Loop:
         if self.log:
             self.log.event(t, kind, text, node)
 
-    def _send_command(self, snap: Snapshot, cmd: Command, *, enable: bool, quick_stop: bool) -> None:
+    def _send_command(
+        self, snap: Snapshot, cmd: Command, *, enable: bool, quick_stop: bool
+    ) -> None:
         for i, node in enumerate(DRIVE_IDS):
             cw = controlword_for(snap.drives[i].state, enable=enable, quick_stop=quick_stop)
             if quick_stop or not enable or snap.drives[i].state is not State402.OPERATION_ENABLED:
@@ -163,8 +174,9 @@ class Loop:
                 reason = safety.check(snap, silent, notop, emcy, enabled=phase == "run")
                 if reason is not None:
                     stop_reason = reason
-                    r.safe_stops.append({"t": t, "kind": reason.kind, "node": reason.node,
-                                         "text": reason.text})
+                    r.safe_stops.append(
+                        {"t": t, "kind": reason.kind, "node": reason.node, "text": reason.text}
+                    )
                     self._event(t, "safe-stop", reason.text, reason.node)
                     self.progress(f"SAFE STOP: {reason.text}")
                     phase, phase_t, quick_stop = "stopping", t, True
@@ -176,8 +188,11 @@ class Loop:
                     self._event(t, "enabled", "all drives OPERATION ENABLED")
                     self.progress(f"drives enabled at t={t:.2f} s; following {cfg.path.spec}")
                 elif t > enable_deadline:
-                    bad = [f"{describe(n)}: {s.value}" for n, s in zip(DRIVE_IDS, states, strict=True)
-                           if s is not State402.OPERATION_ENABLED]
+                    bad = [
+                        f"{describe(n)}: {s.value}"
+                        for n, s in zip(DRIVE_IDS, states, strict=True)
+                        if s is not State402.OPERATION_ENABLED
+                    ]
                     raise NetworkError("drives did not reach OPERATION ENABLED: " + "; ".join(bad))
             elif phase == "run":
                 ref = self.planner.reference(est.x, est.y)
@@ -186,7 +201,9 @@ class Loop:
                     r.completed = ref.done
                     if abs(est.u) < 0.02:
                         still_since = t if still_since is None else still_since
-                    if t - phase_t >= cfg.duration or (still_since is not None and t - still_since > 0.3):
+                    if t - phase_t >= cfg.duration or (
+                        still_since is not None and t - still_since > 0.3
+                    ):
                         phase, phase_t = "settle", t
                         self._event(t, "done", "path complete" if ref.done else "duration reached")
                         cmd = Command.stop()
@@ -208,23 +225,44 @@ class Loop:
                 r.lateness_ms.append(lateness)
                 r.work_ms.append(work_ms)
             if self.log:
-                self.log.tick(t, snap, est, ref, cmd, {
-                    "tick": k, "t": t, "lateness_ms": lateness, "work_ms": work_ms,
-                    "wait_ms": wait_ms, "overrun": overrun, "missing": sorted(missing)})
+                self.log.tick(
+                    t,
+                    snap,
+                    est,
+                    ref,
+                    cmd,
+                    {
+                        "tick": k,
+                        "t": t,
+                        "lateness_ms": lateness,
+                        "work_ms": work_ms,
+                        "wait_ms": wait_ms,
+                        "overrun": overrun,
+                        "missing": sorted(missing),
+                    },
+                )
             k += 1
             r.ticks = k
         r.wall_s = time.monotonic() - t0
         r.sim_s = k * T
-        r.bus_load_percent = measured_load_percent(self.master.tap.take_dlcs(), r.wall_s, self.p.bus.bitrate)
+        r.bus_load_percent = measured_load_percent(
+            self.master.tap.take_dlcs(), r.wall_s, self.p.bus.bitrate
+        )
         r.final_estimate = est
         return r
 
 
-def run_driver(params: Params, bus: BusSpec, cfg: RunConfig, log_path: str | None = None,
-               progress: Callable[[str], None] = print) -> RunResult:
+def run_driver(
+    params: Params,
+    bus: BusSpec,
+    cfg: RunConfig,
+    log_path: str | None = None,
+    progress: Callable[[str], None] = print,
+) -> RunResult:
     """Open the bus, boot the network, run the loop, stop the nodes, close everything."""
-    if not math.isfinite(cfg.speed) or not 0 < cfg.speed <= params.drive.max_speed * params.geometry.wheel_radius:
-        raise ConfigError(f"--speed must be in (0, {params.drive.max_speed * params.geometry.wheel_radius:.2f}] m/s")
+    vmax = params.drive.max_speed * params.geometry.wheel_radius
+    if not math.isfinite(cfg.speed) or not 0 < cfg.speed <= vmax:
+        raise ConfigError(f"--speed must be in (0, {vmax:.2f}] m/s")
     if not cfg.duration > 0:
         raise ConfigError("--duration must be > 0 s")
     log = DriverLog(log_path) if log_path else None
@@ -232,7 +270,9 @@ def run_driver(params: Params, bus: BusSpec, cfg: RunConfig, log_path: str | Non
     master = Master(can_bus, params)
     devices = Devices()
     for cob in devices.tpdo_cob_ids:
-        master.network.subscribe(cob, lambda can_id, data, ts: devices.on_frame(can_id, bytes(data)))
+        master.network.subscribe(
+            cob, lambda can_id, data, ts: devices.on_frame(can_id, bytes(data))
+        )
     if log:
         master.tap.sinks.append(log.frame)
     try:

@@ -6,6 +6,7 @@ before anything else sees it.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections.abc import Callable
@@ -90,7 +91,9 @@ class Master:
         self.remote: dict[int, canopen.RemoteNode] = {}
         self.emcy_callbacks: list[Callable[[int, int, int], None]] = []
         for spec in NODES:
-            node = canopen.RemoteNode(spec.node_id, object_dictionary(spec.device_type, spec.node_id))
+            node = canopen.RemoteNode(
+                spec.node_id, object_dictionary(spec.device_type, spec.node_id)
+            )
             node.sdo.RESPONSE_TIMEOUT = params.bus.sdo_timeout_s
             self.network.add_node(node)
             self.remote[spec.node_id] = node
@@ -144,7 +147,9 @@ class Master:
             self._next_heartbeat = now + self.params.bus.heartbeat_ms / 1000.0
 
     # --- boot -----------------------------------------------------------------------------
-    def boot(self, *, period_s: float, drive_mode: int, progress: Callable[[str], None] = print) -> None:
+    def boot(
+        self, *, period_s: float, drive_mode: int, progress: Callable[[str], None] = print
+    ) -> None:
         """Reset, wait for all boot-ups, check identities, configure by SDO, start."""
         deadline = time.monotonic() + self.params.bus.boot_timeout_s
         for h in self.health.values():
@@ -159,9 +164,15 @@ class Master:
             if all(h.booted for h in self.health.values()):
                 break
             if time.monotonic() >= deadline:
-                missing = [f"{h.spec.name} ({h.spec.node_id})" for h in self.health.values() if not h.booted]
-                raise NetworkError(f"no boot-up from {', '.join(missing)} within "
-                                   f"{self.params.bus.boot_timeout_s:g} s")
+                missing = [
+                    f"{h.spec.name} ({h.spec.node_id})"
+                    for h in self.health.values()
+                    if not h.booted
+                ]
+                raise NetworkError(
+                    f"no boot-up from {', '.join(missing)} within "
+                    f"{self.params.bus.boot_timeout_s:g} s"
+                )
         progress(f"boot: all {len(self.health)} nodes sent boot-up")
         for spec in NODES:
             self._check_identity(spec)
@@ -174,13 +185,18 @@ class Master:
         try:
             return fn()
         except SdoError as exc:
-            raise NetworkError(f"{spec.name} (node {spec.node_id}): SDO {what} failed: {exc}") from None
+            raise NetworkError(
+                f"{spec.name} (node {spec.node_id}): SDO {what} failed: {exc}"
+            ) from None
 
     def _check_identity(self, spec: NodeSpec) -> None:
         node = self.remote[spec.node_id]
         od = node.object_dictionary
-        for index, sub, label in ((0x1000, 0, "device type"), (0x1018, 1, "vendor id"),
-                                  (0x1018, 2, "product code")):
+        for index, sub, label in (
+            (0x1000, 0, "device type"),
+            (0x1018, 1, "vendor id"),
+            (0x1018, 2, "product code"),
+        ):
             var = node.sdo[index] if sub == 0 else node.sdo[index][sub]
             expected = od[index].default if sub == 0 else od[index][sub].default
             got = self._sdo(spec, f"read {label}", lambda v=var: v.raw)
@@ -195,8 +211,11 @@ class Master:
         b = self.params.bus
         writes: list[tuple[str, object, int]] = [
             ("heartbeat", node.sdo[0x1017], b.heartbeat_ms),
-            ("heartbeat consumer", node.sdo[0x1016][1],
-             (b.master_node_id << 16) | (b.heartbeat_ms * b.heartbeat_misses)),
+            (
+                "heartbeat consumer",
+                node.sdo[0x1016][1],
+                (b.master_node_id << 16) | (b.heartbeat_ms * b.heartbeat_misses),
+            ),
             ("cycle period", node.sdo[0x1006], int(round(period_s * 1e6))),
         ]
         if spec.device_type == "ultrasonic":
@@ -204,7 +223,9 @@ class Master:
             writes.append(("TPDO1 transmission type", node.sdo[0x1800][2], min(every, 240)))
         if spec.device_type == "drive":
             factor = node.object_dictionary[0x6072].factor
-            writes.append(("max torque", node.sdo[0x6072], int(self.params.drive.peak_torque / factor)))
+            writes.append(
+                ("max torque", node.sdo[0x6072], int(self.params.drive.peak_torque / factor))
+            )
             writes.append(("mode of operation", node.sdo[0x6060], drive_mode))
         for what, var, value in writes:
             self._sdo(spec, f"write {what}", lambda v=var, x=value: setattr(v, "raw", x))
@@ -217,18 +238,15 @@ class Master:
 
     def stop_nodes(self) -> None:
         """Back to PRE-OPERATIONAL: no more PDOs; drives stop (they leave OPERATIONAL)."""
-        try:
+        with contextlib.suppress(can.CanError):
             self.network.send_message(0x000, bytes([0x80, 0]))
-        except can.CanError:
-            pass
 
     def close(self) -> None:
         if self.network.notifier is not None:
             self.network.notifier.stop(1.0)
-        try:
+        # Shutting down a broken remote connection must not mask the error that broke it.
+        with contextlib.suppress(Exception):
             self.network.bus.shutdown()
-        except Exception:  # shutting down a broken remote connection must not mask the cause
-            pass
 
 
 def describe(node_id: int) -> str:

@@ -69,8 +69,11 @@ class FirmwareNode:
         self.od = object_dictionary(spec.device_type, spec.node_id)
         self.local = canopen.LocalNode(spec.node_id, self.od)
         # Replace canopen's NmtSlave (and its 0x1017 write hook) with ours.
-        self.local._write_callbacks = [cb for cb in self.local._write_callbacks
-                                       if getattr(cb, "__self__", None) is not self.local.nmt]
+        self.local._write_callbacks = [
+            cb
+            for cb in self.local._write_callbacks
+            if getattr(cb, "__self__", None) is not self.local.nmt
+        ]
         self.local.nmt = _Nmt(self)
         self.local.add_write_callback(self.local.nmt.on_write)
         self.local.add_write_callback(self._on_sdo_write)
@@ -116,6 +119,7 @@ class FirmwareNode:
                     self._pending[layout.name] = values  # actuated at the next SYNC
                 else:
                     self.on_rpdo(layout.name, values)
+
         return handler
 
     def _on_sdo_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
@@ -154,7 +158,11 @@ class FirmwareNode:
             obj = self.od[index]
             var = obj if not hasattr(obj, "subindices") else obj[subindex]
             return var.default
-        var = self.od[index] if not hasattr(self.od[index], "subindices") else self.od[index][subindex]
+        var = (
+            self.od[index]
+            if not hasattr(self.od[index], "subindices")
+            else self.od[index][subindex]
+        )
         return var.decode_raw(raw)
 
     def on_master_heartbeat(self) -> None:
@@ -167,11 +175,11 @@ class FirmwareNode:
         if self.heartbeat_ms and now_wall >= self._next_heartbeat:
             self.network.send_message(0x700 + self.spec.node_id, [self.nmt_state])
             self._next_heartbeat = now_wall + self.heartbeat_ms / 1000.0
-        if self.master_timeout_s and self.last_master_heartbeat is not None:
-            if now_wall - self.last_master_heartbeat > self.master_timeout_s:
-                self.last_master_heartbeat = None
-                self.emcy(0x8130)  # life guard / heartbeat error
-                self.on_master_lost()
+        last = self.last_master_heartbeat
+        if self.master_timeout_s and last is not None and now_wall - last > self.master_timeout_s:
+            self.last_master_heartbeat = None
+            self.emcy(0x8130)  # life guard / heartbeat error
+            self.on_master_lost()
 
     def emcy(self, code: int, register: int = 0x11) -> None:
         self.errors.append(code)

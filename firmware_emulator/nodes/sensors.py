@@ -86,7 +86,11 @@ class UltrasonicFirmware(FirmwareNode):
         if world.t >= self._next:  # the transducer pings at its own 20 Hz
             self._next = world.t + 1.0 / self.params.sensors.ultrasonic_rate_hz
             r = world.ultrasonic(self.front)
-            self.range = None if r is None else max(0.0, r + self._rng.gauss(0, self.params.sensors.ultrasonic_noise))
+            self.range = (
+                None
+                if r is None
+                else max(0.0, r + self._rng.gauss(0, self.params.sensors.ultrasonic_noise))
+            )
 
     def sample(self, name: str) -> dict[str, float]:
         if self.range is None:

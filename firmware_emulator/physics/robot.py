@@ -66,15 +66,19 @@ def robot_urdf(p: Params) -> str:
         module = f"{side}_module"
         parts.append(f'<link name="{yoke}">{_inertial(p.mass.joint_link, 0.01, 0.01, 0.01)}</link>')
         parts.append(
-            f'<joint name="{side}_roll" type="revolute"><parent link="middle"/><child link="{yoke}"/>'
+            f'<joint name="{side}_roll" type="revolute"><parent link="middle"/>'
+            f'<child link="{yoke}"/>'
             f'<origin xyz="{sign * a} 0 0"/><axis xyz="1 0 0"/>'
-            f'<limit lower="{-j.roll_limit}" upper="{j.roll_limit}" effort="0" velocity="10"/></joint>'
+            f'<limit lower="{-j.roll_limit}" upper="{j.roll_limit}" effort="0" velocity="10"/>'
+            "</joint>"
         )
         parts.append(_box_link(module, p, sign * a))
         parts.append(
-            f'<joint name="{side}_pitch" type="revolute"><parent link="{yoke}"/><child link="{module}"/>'
+            f'<joint name="{side}_pitch" type="revolute"><parent link="{yoke}"/>'
+            f'<child link="{module}"/>'
             f'<origin xyz="0 0 0"/><axis xyz="0 1 0"/>'
-            f'<limit lower="{-j.pitch_limit}" upper="{j.pitch_limit}" effort="0" velocity="10"/></joint>'
+            f'<limit lower="{-j.pitch_limit}" upper="{j.pitch_limit}" effort="0" velocity="10"/>'
+            "</joint>"
         )
         # Bumper plate beyond the wheels and above the highest climbable step: it touches
         # walls and tall obstacles, never the steps the robot is meant to climb.

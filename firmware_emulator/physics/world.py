@@ -20,6 +20,8 @@ with quiet_fds():  # pybullet prints its build time to stdout on import
     import pybullet
     from pybullet_utils.bullet_client import BulletClient
 
+import contextlib
+
 from firmware_emulator.physics.robot import WHEEL_LINKS, robot_urdf
 from roburoc_driver.control.types import PumpMode
 from roburoc_driver.model.params import Params
@@ -67,7 +69,10 @@ class World:
         self.bumper_links = [links["front_bumper"], links["rear_bumper"]]
         self.all_joints = self.wheel_joints + self.pitch_joints + self.roll_joints
         c.setJointMotorControlArray(
-            self.robot, self.all_joints, pybullet.VELOCITY_CONTROL, forces=[0.0] * len(self.all_joints)
+            self.robot,
+            self.all_joints,
+            pybullet.VELOCITY_CONTROL,
+            forces=[0.0] * len(self.all_joints),
         )
         for j in self.all_joints:
             c.changeDynamics(self.robot, j, linearDamping=0, angularDamping=0, jointDamping=0)
@@ -83,11 +88,15 @@ class World:
         self._gear = c.createConstraint(
             self.robot, fj, self.robot, rj, pybullet.JOINT_GEAR, [0, 1, 0], [0, 0, 0], [0, 0, 0]
         )
-        c.changeConstraint(self._gear, gearRatio=1, maxForce=params.hydraulics.pump_max_torque, erp=0.2)
+        c.changeConstraint(
+            self._gear, gearRatio=1, maxForce=params.hydraulics.pump_max_torque, erp=0.2
+        )
         ph = params.physics
         for j in self.wheel_joints:
             # Tyre compliance: soft contact gives continuous normal forces (ground truth).
-            c.changeDynamics(self.robot, j, contactStiffness=ph.tyre_stiffness, contactDamping=ph.tyre_damping)
+            c.changeDynamics(
+                self.robot, j, contactStiffness=ph.tyre_stiffness, contactDamping=ph.tyre_damping
+            )
         self._read_joints()
 
     # --- building -------------------------------------------------------------------------
@@ -101,8 +110,11 @@ class World:
             heights = np.array([s.height(float(x)) for x in xs])
             data = np.repeat(heights[None, :], ny, axis=0).ravel().tolist()
             shape = c.createCollisionShape(
-                pybullet.GEOM_HEIGHTFIELD, meshScale=[res, 2.0, 1.0], heightfieldData=data,
-                numHeightfieldRows=len(xs), numHeightfieldColumns=ny,
+                pybullet.GEOM_HEIGHTFIELD,
+                meshScale=[res, 2.0, 1.0],
+                heightfieldData=data,
+                numHeightfieldRows=len(xs),
+                numHeightfieldColumns=ny,
             )
             # Bullet centres a heightfield on its AABB: shift it back to world coordinates.
             zc = (heights.max() + heights.min()) / 2
@@ -167,9 +179,15 @@ class World:
         if mode is not self._last_pump_mode:
             self._lock = (self.q[6], self.q[7])
             self._pump_target = self.q[6]
-            c.changeConstraint(self._gear, gearRatio=1, maxForce=h.pump_max_torque if mode is PumpMode.PASSIVE else 0.0)
+            c.changeConstraint(
+                self._gear,
+                gearRatio=1,
+                maxForce=h.pump_max_torque if mode is PumpMode.PASSIVE else 0.0,
+            )
             if mode is PumpMode.PASSIVE:
-                c.setJointMotorControlArray(self.robot, [fj, rj], pybullet.VELOCITY_CONTROL, forces=[0.0, 0.0])
+                c.setJointMotorControlArray(
+                    self.robot, [fj, rj], pybullet.VELOCITY_CONTROL, forces=[0.0, 0.0]
+                )
             self._last_pump_mode = mode
         if mode is PumpMode.PASSIVE:
             return
@@ -180,8 +198,13 @@ class World:
             self._pump_target += max(-step, min(step, self.pump.target - self._pump_target))
             targets = [self._pump_target, -self._pump_target]
         c.setJointMotorControlArray(
-            self.robot, [fj, rj], pybullet.POSITION_CONTROL, targetPositions=targets,
-            forces=[h.pump_max_torque] * 2, positionGains=[0.3, 0.3], velocityGains=[1.0, 1.0],
+            self.robot,
+            [fj, rj],
+            pybullet.POSITION_CONTROL,
+            targetPositions=targets,
+            forces=[h.pump_max_torque] * 2,
+            positionGains=[0.3, 0.3],
+            velocityGains=[1.0, 1.0],
         )
 
     def coupling_torque(self) -> float:
@@ -195,7 +218,9 @@ class World:
             x = self.client.getLinkState(self.robot, link)[0][0] if self.scene.patch_mu else 0.0
             mu = self.scene.mu_at(x)
             if mu != self._wheel_mu[i]:
-                self.client.changeDynamics(self.robot, link, lateralFriction=mu, rollingFriction=0.0)
+                self.client.changeDynamics(
+                    self.robot, link, lateralFriction=mu, rollingFriction=0.0
+                )
                 self._wheel_mu[i] = mu
 
     def step(self) -> None:
@@ -209,7 +234,9 @@ class World:
         for i, j in enumerate(self.wheel_joints):
             if self.brake[i] != self._braking[i]:
                 force = d.brake_torque if self.brake[i] else 0.0
-                c.setJointMotorControl2(self.robot, j, pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=force)
+                c.setJointMotorControl2(
+                    self.robot, j, pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=force
+                )
                 self._braking[i] = self.brake[i]
             w = self.qd[i]
             loss = d.rolling_resistance * math.tanh(w / 0.05)
@@ -257,10 +284,7 @@ class World:
     def bumper(self, front: bool) -> bool:
         """The bumper plate of an outer module touching the terrain."""
         link = self.bumper_links[0 if front else 1]
-        for g in self.ground_ids:
-            if self.client.getContactPoints(self.robot, g, link, -1):
-                return True
-        return False
+        return any(self.client.getContactPoints(self.robot, g, link, -1) for g in self.ground_ids)
 
     def contacts(self) -> list[Contact]:
         out = []
@@ -280,17 +304,25 @@ class World:
         u = vx * math.cos(yaw) + vy * math.sin(yaw)
         return {
             "t": self.t,
-            "x": x, "y": y, "z": z, "roll": roll, "pitch": pitch, "yaw": yaw, "u": u,
+            "x": x,
+            "y": y,
+            "z": z,
+            "roll": roll,
+            "pitch": pitch,
+            "yaw": yaw,
+            "u": u,
             "wheel_speeds": list(self.wheel_speeds),
-            "wheel_torques": [0.0 if b else t for t, b in zip(self.wheel_torque, self.brake, strict=True)],
+            "wheel_torques": [
+                0.0 if b else t for t, b in zip(self.wheel_torque, self.brake, strict=True)
+            ],
             "pitch_joints": [self.q[6], self.q[7]],
             "coupling_torque": self.coupling_torque(),
             "roll_joints": [self.q[8], self.q[9]],
-            "contacts": [{"normal_N": c.normal_N, "tangential_N": c.tangential_N} for c in self.contacts()],
+            "contacts": [
+                {"normal_N": c.normal_N, "tangential_N": c.tangential_N} for c in self.contacts()
+            ],
         }
 
     def close(self) -> None:
-        try:
+        with contextlib.suppress(pybullet.error):
             self.client.disconnect()
-        except pybullet.error:
-            pass

@@ -29,14 +29,22 @@ class Truth:
 def load_truth(path: str | FsPath) -> Truth:
     res = LogReadResult()
     rows = [(lt, m) for _, lt, m in read_messages(path, {"/truth/state"}, res)]
+
     def col(key: str) -> np.ndarray:
         return np.array([m[key] for _, m in rows], dtype=float)
+
     return Truth(
-        t=col("t"), x=col("x"), y=col("y"), yaw=col("yaw"), u=col("u"),
+        t=col("t"),
+        x=col("x"),
+        y=col("y"),
+        yaw=col("yaw"),
+        u=col("u"),
         wheel_speeds=np.array([m["wheel_speeds"] for _, m in rows], dtype=float).reshape(-1, 6),
         log_time_ns=np.array([lt for lt, _ in rows], dtype=np.int64),
         normal=np.array([[c["normal_N"] for c in m["contacts"]] for _, m in rows]).reshape(-1, 6),
-        tangential=np.array([[c["tangential_N"] for c in m["contacts"]] for _, m in rows]).reshape(-1, 6),
+        tangential=np.array([[c["tangential_N"] for c in m["contacts"]] for _, m in rows]).reshape(
+            -1, 6
+        ),
         truncated=res.truncated,
     )
 

@@ -43,5 +43,6 @@ class KinematicController:
         wmax = self.p.drive.max_speed
         scale = max(1.0, abs(left) / wmax, abs(right) / wmax)
         left, right = left / scale, right / scale
-        return Command(DriveMode.CSV, (left, right) * 3, info={"v": self.v_cmd, "omega": omega,
-                                                             "alpha": alpha})
+        return Command(
+            DriveMode.CSV, (left, right) * 3, info={"v": self.v_cmd, "omega": omega, "alpha": alpha}
+        )

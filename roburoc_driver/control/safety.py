@@ -25,17 +25,29 @@ def check(
 ) -> StopReason | None:
     """The first reason to stop, most specific first; None when all is well."""
     for node in silent:
-        return StopReason("silent-node", node_name(node),
-                          f"{node_name(node)} (node {node}) is silent: no heartbeat for 3 periods")
+        return StopReason(
+            "silent-node",
+            node_name(node),
+            f"{node_name(node)} (node {node}) is silent: no heartbeat for 3 periods",
+        )
     for node, state in not_operational:
-        return StopReason("nmt-state", node_name(node),
-                          f"{node_name(node)} (node {node}) left OPERATIONAL (state {state})")
+        return StopReason(
+            "nmt-state",
+            node_name(node),
+            f"{node_name(node)} (node {node}) left OPERATIONAL (state {state})",
+        )
     for node, code in emcy:
-        return StopReason("emcy", node_name(node), f"{node_name(node)} (node {node}) sent EMCY 0x{code:04X}")
+        return StopReason(
+            "emcy", node_name(node), f"{node_name(node)} (node {node}) sent EMCY 0x{code:04X}"
+        )
     if enabled:
         for node, d in zip(DRIVE_IDS, snap.drives, strict=True):
             if d.state in (State402.FAULT, State402.FAULT_REACTION_ACTIVE):
-                return StopReason("drive-fault", node_name(node), f"{node_name(node)} (node {node}) in {d.state.value}")
+                return StopReason(
+                    "drive-fault",
+                    node_name(node),
+                    f"{node_name(node)} (node {node}) in {d.state.value}",
+                )
     for node, pressed in zip(BUMPER_IDS, snap.bumpers, strict=True):
         if pressed:
             return StopReason("bumper", node_name(node), f"{node_name(node)} pressed")

@@ -58,13 +58,23 @@ class Snapshot:
                 {"node": d.node, "state": d.state.value, "torque": d.torque, "velocity": d.velocity}
                 for d in self.drives
             ],
-            "pump": {"front_pitch": self.pump_pitch[0], "rear_pitch": self.pump_pitch[1],
-                     "pressure_bar": self.pump_pressure, "mode": self.pump_mode},
-            "inclinometers": [{"node": n, "roll": r, "pitch": p}
-                              for n, (r, p) in zip(INCLINOMETER_IDS, self.inclinometers, strict=True)],
-            "ultrasonic": [{"node": n, "range": r, "echo": e}
-                           for n, r, e in zip(ULTRASONIC_IDS, self.ranges, self.echoes, strict=True)],
-            "bumpers": [{"node": n, "pressed": p} for n, p in zip(BUMPER_IDS, self.bumpers, strict=True)],
+            "pump": {
+                "front_pitch": self.pump_pitch[0],
+                "rear_pitch": self.pump_pitch[1],
+                "pressure_bar": self.pump_pressure,
+                "mode": self.pump_mode,
+            },
+            "inclinometers": [
+                {"node": n, "roll": r, "pitch": p}
+                for n, (r, p) in zip(INCLINOMETER_IDS, self.inclinometers, strict=True)
+            ],
+            "ultrasonic": [
+                {"node": n, "range": r, "echo": e}
+                for n, r, e in zip(ULTRASONIC_IDS, self.ranges, self.echoes, strict=True)
+            ],
+            "bumpers": [
+                {"node": n, "pressed": p} for n, p in zip(BUMPER_IDS, self.bumpers, strict=True)
+            ],
         }
 
 
@@ -120,18 +130,28 @@ class Devices:
             if d is None:
                 drives.append(DriveState(node))
             else:
-                drives.append(DriveState(node, state_from_statusword(int(d["statusword"])),
-                                         d["torque_actual_value"], d["velocity_actual_value"]))
+                drives.append(
+                    DriveState(
+                        node,
+                        state_from_statusword(int(d["statusword"])),
+                        d["torque_actual_value"],
+                        d["velocity_actual_value"],
+                    )
+                )
         pump = v.get(PUMP_ID, {})
-        incl = tuple((v.get(n, {}).get("slope_lateral16", 0.0), v.get(n, {}).get("slope_long16", 0.0))
-                     for n in INCLINOMETER_IDS)
+        incl = tuple(
+            (v.get(n, {}).get("slope_lateral16", 0.0), v.get(n, {}).get("slope_long16", 0.0))
+            for n in INCLINOMETER_IDS
+        )
         ranges, echoes = [], []
         for n in ULTRASONIC_IDS:
             u = v.get(n)
             echo = bool(u and int(u["range_status"]) & 1)
             echoes.append(echo)
             ranges.append(u["range"] if echo else float("inf"))
-        bumpers = tuple(bool(int(v.get(n, {}).get("read_input_1h_to_8h", 0)) & 1) for n in BUMPER_IDS)
+        bumpers = tuple(
+            bool(int(v.get(n, {}).get("read_input_1h_to_8h", 0)) & 1) for n in BUMPER_IDS
+        )
         return Snapshot(
             drives=tuple(drives),
             pump_pitch=(pump.get("front_pitch_angle", 0.0), pump.get("rear_pitch_angle", 0.0)),
@@ -145,16 +165,22 @@ class Devices:
         )
 
     # --- commands -------------------------------------------------------------------------
-    def drive_rpdo(self, node: int, controlword: int, torque: float, velocity: float) -> tuple[int, bytes]:
+    def drive_rpdo(
+        self, node: int, controlword: int, torque: float, velocity: float
+    ) -> tuple[int, bytes]:
         layout = self._rpdo[node]
         # Saturating (clip) on purpose: a too-large command becomes the largest one.
-        data = layout.encode({"controlword": controlword, "target_torque": torque,
-                              "target_velocity": velocity}, clip=True)
+        data = layout.encode(
+            {"controlword": controlword, "target_torque": torque, "target_velocity": velocity},
+            clip=True,
+        )
         return layout.cob_id, data
 
     def pump_rpdo(self, mode: PumpMode, target: float) -> tuple[int, bytes]:
         layout = self._rpdo[PUMP_ID]
-        return layout.cob_id, layout.encode({"pump_mode": mode.value, "pitch_target": target}, clip=True)
+        return layout.cob_id, layout.encode(
+            {"pump_mode": mode.value, "pitch_target": target}, clip=True
+        )
 
 
 def controlword_for(state: State402, *, enable: bool, quick_stop: bool) -> int:

@@ -32,7 +32,12 @@ class Odometry:
         self.yaw += yaw_rate * dt
         self.t = t
         return Estimate(
-            t=t, x=self.x, y=self.y, yaw=self.yaw, u=u, yaw_rate=yaw_rate,
+            t=t,
+            x=self.x,
+            y=self.y,
+            yaw=self.yaw,
+            u=u,
+            yaw_rate=yaw_rate,
             roll=tuple(r for r, _ in snap.inclinometers),
             pitch=tuple(p for _, p in snap.inclinometers),
             wheel_speeds=w,

@@ -30,8 +30,12 @@ def _quat(roll: float, pitch: float, yaw: float) -> dict[str, float]:
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return {"x": sr * cp * cy - cr * sp * sy, "y": cr * sp * cy + sr * cp * sy,
-            "z": cr * cp * sy - sr * sp * cy, "w": cr * cp * cy + sr * sp * sy}
+    return {
+        "x": sr * cp * cy - cr * sp * sy,
+        "y": cr * sp * cy + sr * cp * sy,
+        "z": cr * cp * sy - sr * sp * cy,
+        "w": cr * cp * cy + sr * sp * sy,
+    }
 
 
 class DriverLog:
@@ -41,31 +45,62 @@ class DriverLog:
             self.log.channel(topic, name, schema)
 
     def frame(self, direction: str, can_id: int, data: bytes, t: float) -> None:
-        self.log.write("/can/frames", {"t": t, "dir": direction, "id": can_id, "dlc": len(data),
-                                       "data": data.hex()}, int(t * 1e9))
+        self.log.write(
+            "/can/frames",
+            {"t": t, "dir": direction, "id": can_id, "dlc": len(data), "data": data.hex()},
+            int(t * 1e9),
+        )
 
     def event(self, t: float, kind: str, text: str, node: str | None = None) -> None:
         self.log.write("/driver/events", {"t": t, "kind": kind, "node": node, "text": text})
 
-    def tick(self, t: float, snap: Snapshot, est: Estimate, ref: Reference | None, cmd: Command,
-             timing: dict) -> None:
+    def tick(
+        self,
+        t: float,
+        snap: Snapshot,
+        est: Estimate,
+        ref: Reference | None,
+        cmd: Command,
+        timing: dict,
+    ) -> None:
         now = time.time_ns()
         w = self.log.write
         w("/driver/devices", snap.to_json(t), now)
         w("/driver/estimate", asdict(est), now)
         if ref is not None:
             w("/driver/reference", {"t": t, **asdict(ref)}, now)
-        w("/driver/command", {"t": t, "mode": cmd.mode.name, "wheels": list(cmd.wheels),
-                              "pump_mode": cmd.pump_mode.name, "pump_target": cmd.pump_target,
-                              "info": {k: float(v) for k, v in cmd.info.items()}}, now)
+        w(
+            "/driver/command",
+            {
+                "t": t,
+                "mode": cmd.mode.name,
+                "wheels": list(cmd.wheels),
+                "pump_mode": cmd.pump_mode.name,
+                "pump_target": cmd.pump_target,
+                "info": {k: float(v) for k, v in cmd.info.items()},
+            },
+            now,
+        )
         w("/driver/timing", timing, now)
         stamp = {"sec": now // 1_000_000_000, "nsec": now % 1_000_000_000}
         q = _quat(est.roll[1], est.pitch[1], est.yaw)
         pos = {"x": est.x, "y": est.y, "z": 0.0}
-        w("/driver/pose", {"timestamp": stamp, "frame_id": "odom",
-                           "pose": {"position": pos, "orientation": q}}, now)
-        w("/tf", {"timestamp": stamp, "parent_frame_id": "odom", "child_frame_id": "base_link",
-                  "translation": pos, "rotation": q}, now)
+        w(
+            "/driver/pose",
+            {"timestamp": stamp, "frame_id": "odom", "pose": {"position": pos, "orientation": q}},
+            now,
+        )
+        w(
+            "/tf",
+            {
+                "timestamp": stamp,
+                "parent_frame_id": "odom",
+                "child_frame_id": "base_link",
+                "translation": pos,
+                "rotation": q,
+            },
+            now,
+        )
 
     def close(self) -> None:
         self.log.close()

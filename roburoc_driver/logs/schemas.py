@@ -24,9 +24,19 @@ CONTACT = _obj({"normal_N": NUM, "tangential_N": NUM})
 
 TRUTH_SCHEMA = _obj(
     {
-        "t": NUM, "x": NUM, "y": NUM, "z": NUM, "roll": NUM, "pitch": NUM, "yaw": NUM, "u": NUM,
-        "wheel_speeds": _nums(6), "wheel_torques": _nums(6), "pitch_joints": _nums(2),
-        "roll_joints": _nums(2), "coupling_torque": NUM,
+        "t": NUM,
+        "x": NUM,
+        "y": NUM,
+        "z": NUM,
+        "roll": NUM,
+        "pitch": NUM,
+        "yaw": NUM,
+        "u": NUM,
+        "wheel_speeds": _nums(6),
+        "wheel_torques": _nums(6),
+        "pitch_joints": _nums(2),
+        "roll_joints": _nums(2),
+        "coupling_torque": NUM,
         "contacts": {"type": "array", "items": CONTACT, "minItems": 6, "maxItems": 6},
     }
 )
@@ -36,33 +46,69 @@ FRAME_SCHEMA = _obj({"t": NUM, "dir": {"enum": ["rx", "tx"]}, "id": INT, "dlc": 
 DEVICES_SCHEMA = _obj(
     {
         "t": NUM,
-        "drives": {"type": "array", "items": _obj({"node": INT, "state": STR, "torque": NUM, "velocity": NUM})},
+        "drives": {
+            "type": "array",
+            "items": _obj({"node": INT, "state": STR, "torque": NUM, "velocity": NUM}),
+        },
         "pump": _obj({"front_pitch": NUM, "rear_pitch": NUM, "pressure_bar": NUM, "mode": INT}),
         "inclinometers": {"type": "array", "items": _obj({"node": INT, "roll": NUM, "pitch": NUM})},
-        "ultrasonic": {"type": "array", "items": _obj({"node": INT, "range": NUM_OR_NULL, "echo": BOOL})},
+        "ultrasonic": {
+            "type": "array",
+            "items": _obj({"node": INT, "range": NUM_OR_NULL, "echo": BOOL}),
+        },
         "bumpers": {"type": "array", "items": _obj({"node": INT, "pressed": BOOL})},
     }
 )
 ESTIMATE_SCHEMA = _obj(
     {
-        "t": NUM, "x": NUM, "y": NUM, "yaw": NUM, "u": NUM, "yaw_rate": NUM,
-        "roll": _nums(3), "pitch": _nums(3), "wheel_speeds": _nums(6), "wheel_torques": _nums(6),
+        "t": NUM,
+        "x": NUM,
+        "y": NUM,
+        "yaw": NUM,
+        "u": NUM,
+        "yaw_rate": NUM,
+        "roll": _nums(3),
+        "pitch": _nums(3),
+        "wheel_speeds": _nums(6),
+        "wheel_torques": _nums(6),
         "joint_pitch": _nums(2),
         "ranges": {"type": "array", "items": NUM_OR_NULL, "minItems": 2, "maxItems": 2},
         "bumpers": {"type": "array", "items": BOOL},
     }
 )
 REFERENCE_SCHEMA = _obj(
-    {"t": NUM, "s": NUM, "x": NUM, "y": NUM, "heading": NUM, "curvature": NUM, "speed": NUM,
-     "lateral_error": NUM, "done": BOOL}
+    {
+        "t": NUM,
+        "s": NUM,
+        "x": NUM,
+        "y": NUM,
+        "heading": NUM,
+        "curvature": NUM,
+        "speed": NUM,
+        "lateral_error": NUM,
+        "done": BOOL,
+    }
 )
 COMMAND_SCHEMA = _obj(
-    {"t": NUM, "mode": STR, "wheels": _nums(6), "pump_mode": STR, "pump_target": NUM,
-     "info": {"type": "object", "additionalProperties": NUM}}
+    {
+        "t": NUM,
+        "mode": STR,
+        "wheels": _nums(6),
+        "pump_mode": STR,
+        "pump_target": NUM,
+        "info": {"type": "object", "additionalProperties": NUM},
+    }
 )
 TIMING_SCHEMA = _obj(
-    {"tick": INT, "t": NUM, "lateness_ms": NUM, "work_ms": NUM, "wait_ms": NUM, "overrun": BOOL,
-     "missing": {"type": "array", "items": INT}}
+    {
+        "tick": INT,
+        "t": NUM,
+        "lateness_ms": NUM,
+        "work_ms": NUM,
+        "wait_ms": NUM,
+        "overrun": BOOL,
+        "missing": {"type": "array", "items": INT},
+    }
 )
 EVENT_SCHEMA = _obj({"t": NUM, "kind": STR, "node": {"type": ["string", "null"]}, "text": STR})
 
@@ -74,6 +120,11 @@ FOXGLOVE_POSE_IN_FRAME = _obj(
     {"timestamp": _TIME, "frame_id": STR, "pose": _obj({"position": _VEC3, "orientation": _QUAT})}
 )
 FOXGLOVE_FRAME_TRANSFORM = _obj(
-    {"timestamp": _TIME, "parent_frame_id": STR, "child_frame_id": STR, "translation": _VEC3,
-     "rotation": _QUAT}
+    {
+        "timestamp": _TIME,
+        "parent_frame_id": STR,
+        "child_frame_id": STR,
+        "translation": _VEC3,
+        "rotation": _QUAT,
+    }
 )

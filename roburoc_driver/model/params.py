@@ -171,7 +171,9 @@ def build_section(cls: type, table: Any, where: str) -> Any:
     return cls(**values)
 
 
-_SECTIONS = {f.name: f.type for f in dataclasses.fields(Params) if f.name not in ("extra", "source")}
+_SECTIONS = {
+    f.name: f.type for f in dataclasses.fields(Params) if f.name not in ("extra", "source")
+}
 
 
 def params_from_dict(data: dict[str, Any], source: str = "<dict>") -> Params:

@@ -42,7 +42,9 @@ class Scene:
         items = dict(self.values)
         items["mu"] = self.mu
         if self.patch_mu is not None:
-            items.update(patch_mu=self.patch_mu, patch_x=self.patch_x, patch_length=self.patch_length)
+            items.update(
+                patch_mu=self.patch_mu, patch_x=self.patch_x, patch_length=self.patch_length
+            )
         return self.name + ":" + ",".join(f"{k}={v:g}" for k, v in items.items())
 
     def height(self, x: float, y: float = 0.0) -> float:
@@ -63,7 +65,13 @@ class Scene:
         """dh/dx, 0 on the flats of steps and stairs (their edges are corners)."""
         if self.name == "sine-ground" and x >= self.get("x"):
             w = self.get("wavelength")
-            return self.get("amplitude") * 2 * math.pi / w * math.cos(2 * math.pi * (x - self.get("x")) / w)
+            return (
+                self.get("amplitude")
+                * 2
+                * math.pi
+                / w
+                * math.cos(2 * math.pi * (x - self.get("x")) / w)
+            )
         return 0.0
 
     def mu_at(self, x: float, y: float = 0.0) -> float:
@@ -76,7 +84,12 @@ class Scene:
         if self.name == "step":
             return [(self.get("x"), self.get("x") + 50.0, self.get("height"))]
         if self.name == "stairs":
-            x0, run, rise, n = self.get("x"), self.get("run"), self.get("rise"), int(self.get("steps"))
+            x0, run, rise, n = (
+                self.get("x"),
+                self.get("run"),
+                self.get("rise"),
+                int(self.get("steps")),
+            )
             out = [(x0 + i * run, x0 + (i + 1) * run, rise * (i + 1)) for i in range(n - 1)]
             out.append((x0 + (n - 1) * run, x0 + 50.0, rise * n))
             return out
@@ -97,13 +110,17 @@ def _number(key: str, text: object) -> float:
 
 def scene_from_mapping(name: str, items: dict[str, object], default_mu: float = 0.8) -> Scene:
     if name not in SCENES:
-        raise ConfigError(f"unknown scene {name!r}: choose one of {', '.join(SCENES)} or a .toml file")
+        raise ConfigError(
+            f"unknown scene {name!r}: choose one of {', '.join(SCENES)} or a .toml file"
+        )
     allowed = set(SCENES[name]) | set(FRICTION_KEYS)
     values: dict[str, float] = {}
     friction: dict[str, float] = {}
     for key, raw in items.items():
         if key not in allowed:
-            raise ConfigError(f"scene {name!r} takes no key {key!r} (keys: {', '.join(sorted(allowed))})")
+            raise ConfigError(
+                f"scene {name!r} takes no key {key!r} (keys: {', '.join(sorted(allowed))})"
+            )
         (friction if key in FRICTION_KEYS else values)[key] = _number(key, raw)
     mu = friction.get("mu", default_mu)
     if not 0 < mu <= 3:
@@ -116,8 +133,14 @@ def scene_from_mapping(name: str, items: dict[str, object], default_mu: float = 
     length = friction.get("patch_length", 0.0)
     if length < 0:
         raise ConfigError("scene patch_length must be >= 0")
-    checks = {"height": (0.0, 1.0), "rise": (0.0, 0.5), "run": (0.05, 10.0), "steps": (1, 50),
-              "amplitude": (0.0, 0.5), "wavelength": (0.2, 100.0)}
+    checks = {
+        "height": (0.0, 1.0),
+        "rise": (0.0, 0.5),
+        "run": (0.05, 10.0),
+        "steps": (1, 50),
+        "amplitude": (0.0, 0.5),
+        "wavelength": (0.2, 100.0),
+    }
     for key, (lo, hi) in checks.items():
         if key in values and not lo <= values[key] <= hi:
             raise ConfigError(f"scene {name} {key}={values[key]:g} outside [{lo:g}, {hi:g}]")
@@ -138,7 +161,7 @@ def parse_scene(text: str, default_mu: float = 0.8) -> Scene:
             raise ConfigError(f"scene file {path}: not valid TOML: {exc}") from None
         name = data.pop("scene", None)
         if not isinstance(name, str):
-            raise ConfigError(f"scene file {path}: needs scene = \"NAME\"")
+            raise ConfigError(f'scene file {path}: needs scene = "NAME"')
         return scene_from_mapping(name, data, default_mu)
     name, _, rest = text.partition(":")
     items: dict[str, object] = {}

@@ -40,14 +40,21 @@ class Path:
         if s >= self.length:
             d = s - self.length
             h = float(self.heading[-1])
-            return (float(self.xy[-1, 0]) + d * math.cos(h), float(self.xy[-1, 1]) + d * math.sin(h), h, 0.0)
+            return (
+                float(self.xy[-1, 0]) + d * math.cos(h),
+                float(self.xy[-1, 1]) + d * math.sin(h),
+                h,
+                0.0,
+            )
         s = max(s, 0.0)
         i = min(int(np.searchsorted(self.s, s, side="right")) - 1, len(self.s) - 2)
         f = (s - self.s[i]) / max(self.s[i + 1] - self.s[i], 1e-12)
         x, y = self.xy[i] + f * (self.xy[i + 1] - self.xy[i])
         return float(x), float(y), float(self.heading[i]), float(self.curvature[i])
 
-    def project(self, x: float, y: float, s_hint: float, window: float = 2.0) -> tuple[float, float]:
+    def project(
+        self, x: float, y: float, s_hint: float, window: float = 2.0
+    ) -> tuple[float, float]:
         """(s, signed lateral error, left positive) of the closest point near ``s_hint``."""
         lo = int(np.searchsorted(self.s, s_hint - window))
         hi = int(np.searchsorted(self.s, s_hint + window)) + 1
@@ -93,7 +100,9 @@ def _params(kind: str, rest: str, spec: str) -> dict[str, float]:
         key, eq, raw = part.partition("=")
         key = key.strip()
         if not eq or key not in values:
-            raise ConfigError(f"bad path {spec!r}: {kind} takes {', '.join(f'{k}=' for k in PATH_KINDS[kind])}")
+            raise ConfigError(
+                f"bad path {spec!r}: {kind} takes {', '.join(f'{k}=' for k in PATH_KINDS[kind])}"
+            )
         try:
             values[key] = float(raw)
         except ValueError:
@@ -118,10 +127,18 @@ def parse_path(spec: str) -> Path:
                 raise ConfigError(f"bad path {spec!r}: |radius| must be in [0.5, 500] m")
             a = np.linspace(0.0, 2 * math.pi, max(int(abs(r) * 2 * math.pi / STEP), 64))
             return _from_xy(spec, np.column_stack([r * np.sin(a), r * (1 - np.cos(a))]))
-        if not (0.2 <= v["wavelength"] <= 1000 and 0.1 <= v["length"] <= 1000 and abs(v["amplitude"]) <= 100):
-            raise ConfigError(f"bad path {spec!r}: need wavelength in [0.2, 1000], length in [0.1, 1000]")
+        if not (
+            0.2 <= v["wavelength"] <= 1000
+            and 0.1 <= v["length"] <= 1000
+            and abs(v["amplitude"]) <= 100
+        ):
+            raise ConfigError(
+                f"bad path {spec!r}: need wavelength in [0.2, 1000], length in [0.1, 1000]"
+            )
         x = np.linspace(0.0, v["length"], max(int(v["length"] / STEP), 50))
-        return _from_xy(spec, np.column_stack([x, v["amplitude"] * np.sin(2 * math.pi * x / v["wavelength"])]))
+        return _from_xy(
+            spec, np.column_stack([x, v["amplitude"] * np.sin(2 * math.pi * x / v["wavelength"])])
+        )
     p = FsPath(spec)
     if p.suffix.lower() == ".csv" or p.is_file():
         return _from_csv(p)
@@ -142,7 +159,9 @@ def _from_csv(p: FsPath) -> Path:
         except (ValueError, IndexError):
             if lineno == 1 and not rows:
                 continue  # a header line
-            raise ConfigError(f"{p}:{lineno}: expected two numbers x,y, got {','.join(row)!r}") from None
+            raise ConfigError(
+                f"{p}:{lineno}: expected two numbers x,y, got {','.join(row)!r}"
+            ) from None
         if not (math.isfinite(x) and math.isfinite(y)):
             raise ConfigError(f"{p}:{lineno}: coordinates must be finite")
         rows.append((x, y))

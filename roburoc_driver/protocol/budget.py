@@ -30,7 +30,9 @@ class BudgetLine:
         return self.frames_per_s * self.bits_per_frame
 
 
-def traffic(rate_hz: float, heartbeat_ms: int = 100, ultrasonic_hz: float = 20.0) -> list[BudgetLine]:
+def traffic(
+    rate_hz: float, heartbeat_ms: int = 100, ultrasonic_hz: float = 20.0
+) -> list[BudgetLine]:
     """Every periodic frame on the bus at loop rate ``rate_hz`` (SYNC, PDOs, heartbeats)."""
     lines = [BudgetLine("SYNC", rate_hz, frame_bits_worst(0))]
     for node in NODES:
