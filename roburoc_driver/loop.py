@@ -197,6 +197,13 @@ class Loop:
             elif phase == "run":
                 ref = self.planner.reference(est.x, est.y)
                 cmd = self.controller.step(est, ref)
+                if not all(math.isfinite(w) for w in (*cmd.wheels, cmd.pump_target)):
+                    text = f"controller {cfg.controller} produced a non-finite command {cmd.wheels}"
+                    r.safe_stops.append({"t": t, "kind": "controller", "node": None, "text": text})
+                    self._event(t, "safe-stop", text)
+                    self.progress(f"SAFE STOP: {text}")
+                    stop_reason = safety.StopReason("controller", None, text)
+                    phase, phase_t, quick_stop, cmd = "stopping", t, True, Command.stop()
                 if ref.done or t - phase_t >= cfg.duration:
                     r.completed = ref.done
                     if abs(est.u) < 0.02:

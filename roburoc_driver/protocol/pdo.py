@@ -8,6 +8,7 @@ precompiled ``struct``: the scale factor lives only in the EDS ``Factor`` key.
 from __future__ import annotations
 
 import functools
+import math
 import struct
 from dataclasses import dataclass
 
@@ -76,9 +77,11 @@ class PdoLayout:
         out = []
         for e in self.entries:
             v = values[e.key]
+            if not math.isfinite(v):  # never saturate a NaN or inf into a command
+                raise EncodeError(f"{self.name}.{e.key}: {v} is not a number that fits")
             raw = round(v / e.factor) if e.factor != 1.0 else int(round(v))
             if not e.lo <= raw <= e.hi:
-                if not clip or v != v:
+                if not clip:
                     raise EncodeError(
                         f"{self.name}.{e.key}: {v} does not fit ({e.lo * e.factor:g} .. "
                         f"{e.hi * e.factor:g})"

@@ -1,0 +1,114 @@
+"""Parameter files, scenes, paths and bus specs: good input parses, bad input is a clear error."""
+
+import math
+
+import pytest
+
+from roburoc_driver.bus import default_bus_spec, parse_bus_spec
+from roburoc_driver.errors import ConfigError
+from roburoc_driver.model.params import default_params_path, load_params
+from roburoc_driver.model.terrain import parse_scene
+from roburoc_driver.planning.paths import Planner, SpeedProfile, parse_path
+
+
+def test_shipped_params_every_number_has_a_source_comment():
+    for line in default_params_path().read_text().splitlines():
+        if "=" in line and not line.lstrip().startswith("#"):
+            assert "#" in line, f"parameter without source or assumption: {line}"
+    p = load_params()
+    assert p.geometry.wheel_radius == pytest.approx(0.234)
+
+
+def test_params_unknown_and_missing_keys(tmp_path):
+    text = default_params_path().read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("wheel_radius = 0.234", "wheel_radus = 0.234"))
+    with pytest.raises(ConfigError, match="unknown key.*wheel_radus"):
+        load_params(bad)
+    bad.write_text(text.replace("track = 0.65", 'track = "wide"'))
+    with pytest.raises(ConfigError, match="track: expected a number"):
+        load_params(bad)
+    bad.write_text("[geometry\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_params(bad)
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_params(tmp_path / "missing.toml")
+
+
+def test_scene_specs_and_friction_patch(tmp_path):
+    s = parse_scene("step:height=0.2,x=3,mu=0.6,patch_mu=0.3,patch_x=5,patch_length=2")
+    assert s.height(2.9) == 0.0 and s.height(3.0) == pytest.approx(0.2)
+    assert s.mu_at(4.9) == 0.6 and s.mu_at(5.0) == 0.3 and s.mu_at(7.0) == 0.3 and s.mu_at(7.1) == 0.6
+    st = parse_scene("stairs:rise=0.1,run=0.3,steps=3,x=1")
+    assert [st.height(x) for x in (0.9, 1.1, 1.4, 1.7, 5.0)] == pytest.approx([0, 0.1, 0.2, 0.3, 0.3])
+    sg = parse_scene("sine-ground:amplitude=0.05,wavelength=2,x=0")
+    assert sg.height(0.5) == pytest.approx(0.05)
+    assert sg.slope(0.0) == pytest.approx(0.05 * math.pi)
+    f = tmp_path / "scene.toml"
+    f.write_text('scene = "friction"\nmu = 0.4\n')
+    assert parse_scene(str(f)).mu_at(10) == 0.4
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("lava", "unknown scene"),
+        ("step:hieght=0.1", "takes no key 'hieght'"),
+        ("step:height=abc", "expected a number"),
+        ("flat:mu=-1", "mu must be"),
+        ("flat:patch_x=3", "without patch_mu"),
+        ("step:height=inf", "finite"),
+    ],
+)
+def test_bad_scenes(spec, message):
+    with pytest.raises(ConfigError, match=message):
+        parse_scene(spec)
+
+
+def test_paths_geometry():
+    line = parse_path("line:length=5")
+    assert line.length == pytest.approx(5.0)
+    circle = parse_path("circle:radius=2")
+    assert circle.length == pytest.approx(2 * math.pi * 2, rel=1e-3)
+    assert abs(circle.curvature[len(circle.s) // 2]) == pytest.approx(0.5, rel=0.02)
+    s, lat = line.project(2.0, 0.3, 1.8)
+    assert s == pytest.approx(2.0) and lat == pytest.approx(0.3)  # left of the path is positive
+
+
+def test_csv_path(tmp_path):
+    f = tmp_path / "p.csv"
+    f.write_text("x,y\n0,0\n1,0\n2,1\n")
+    assert parse_path(str(f)).length == pytest.approx(1 + math.sqrt(2), rel=1e-3)
+    f.write_text("0,0\n1,zero\n")
+    with pytest.raises(ConfigError, match=r"p.csv:2: expected two numbers"):
+        parse_path(str(f))
+
+
+@pytest.mark.parametrize("spec", ["line:length=-1", "spiral:turns=2", "circle:radius=0", "sine:wave=2"])
+def test_bad_paths(spec):
+    with pytest.raises(ConfigError):
+        parse_path(spec)
+
+
+def test_planner_stops_at_the_end():
+    planner = Planner(parse_path("line:length=2"), SpeedProfile(1.0, 0.8))
+    assert planner.reference(0.0, 0.0).speed == pytest.approx(1.0)
+    near = planner.reference(1.9, 0.0)
+    assert 0.05 <= near.speed < 1.0 and not near.done
+    assert planner.reference(2.0, 0.0).done
+
+
+def test_bus_specs(monkeypatch):
+    assert str(parse_bus_spec("remote:ws://127.0.0.1:1234")) == "remote:ws://127.0.0.1:1234"
+    assert parse_bus_spec("remote:ws://127.0.0.1:1234").remote_port == 1234
+    for bad in ("vcan0", "can:vcan0", "remote:127.0.0.1", "remote:ws://127.0.0.1:port"):
+        with pytest.raises(ConfigError):
+            parse_bus_spec(bad)
+    monkeypatch.setenv("CAN_INTERFACE", "virtual")
+    monkeypatch.setenv("CAN_CHANNEL", "test")
+    assert str(default_bus_spec()) == "virtual:test"
+    monkeypatch.delenv("CAN_INTERFACE")
+    monkeypatch.delenv("CAN_CHANNEL")
+    monkeypatch.setenv("HOME", "/nonexistent")
+    spec = default_bus_spec()
+    assert spec.interface in ("socketcan", "remote")
