@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 import sys
 from collections.abc import Callable
 from typing import Any
@@ -35,6 +36,14 @@ def handle_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
             fail(str(exc), EXIT_FAILURE)
         except KeyboardInterrupt:
             fail("interrupted", 130)
+        except Exception as exc:  # a bug: still one line, the traceback on request
+            if os.environ.get("ROBUROC_DEBUG"):
+                raise
+            fail(
+                f"internal error: {type(exc).__name__}: {exc} (ROBUROC_DEBUG=1 shows the "
+                "traceback)",
+                EXIT_FAILURE,
+            )
 
     return wrapper
 

@@ -44,10 +44,13 @@ def nodes(bus: str | None, params_file: str | None, listen: float, as_json: bool
     master = Master(open_bus(resolve_bus_spec(bus)), params)
     try:
         time.sleep(listen)
+        # Freeze the heartbeat times first: later heartbeats must not make an age negative.
+        last_seen = {i: h.last_heartbeat for i, h in master.health.items()}
         now = time.monotonic()
         rows = []
         for h in master.health.values():
-            age = h.age(now)
+            seen = last_seen[h.spec.node_id]
+            age = None if seen is None else now - seen
             errors = [f"0x{c:04X}" for c in h.errors]
             if age is not None and age < listen + 0.5:
                 node = master.remote[h.spec.node_id]

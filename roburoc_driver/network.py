@@ -178,8 +178,25 @@ class Master:
             self._check_identity(spec)
             self._configure(spec, period_s, drive_mode)
         progress("boot: identities match the EDS files; nodes configured by SDO")
+        for h in self.health.values():
+            h.nmt_state = None  # judge OPERATIONAL only from heartbeats sent after the start
         self.network.send_message(0x000, bytes([0x01, 0]))  # start remote nodes, all
-        self.heartbeat()
+        deadline = time.monotonic() + 3 * self.params.bus.heartbeat_ms / 1000.0 + 0.2
+        while time.monotonic() < deadline:
+            self.heartbeat()
+            if all(h.nmt_state == 5 for h in self.health.values()):
+                break
+            time.sleep(0.005)
+        else:
+            late = [
+                f"{h.spec.name} ({h.spec.node_id}): {NMT_STATE_NAMES.get(h.nmt_state, h.nmt_state)}"
+                for h in self.health.values()
+                if h.nmt_state != 5
+            ]
+            raise NetworkError(
+                "nodes did not report OPERATIONAL after the start: " + ", ".join(late)
+            )
+        progress("boot: all nodes OPERATIONAL")
 
     def _sdo(self, spec: NodeSpec, what: str, fn: Callable[[], object]) -> object:
         try:

@@ -37,6 +37,13 @@ class _Nmt(NmtSlave):
         super().__init__(firmware.spec.node_id, firmware.local)
         self.firmware = firmware
 
+    def on_command(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        if len(data) != 2:
+            return  # not an NMT command frame
+        cmd, node_id = struct.unpack_from("BB", data)
+        if node_id in (self.id, 0) and not self.firmware.silenced:
+            self.send_command(cmd)
+
     def send_command(self, code: int) -> None:
         old = self._state
         if code in (129, 130):  # reset node / reset communication

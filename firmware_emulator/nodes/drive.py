@@ -1,10 +1,12 @@
 """CiA 402 wheel drive firmware: state machine, CSV/CST modes, torque limit, motor lag,
 quick stop and the RPDO watchdog.
 
-Quick stop (option code 2): brake on the quick-stop ramp at ``quick_stop_torque`` until the
-wheel stands, then the power stage is off (zero motor torque) and the holding brake is on.
-A watchdog trip (no RPDO for ``watchdog_s``) or a lost master heartbeat is a fault: the
-same ramp as fault reaction, then FAULT with the brake on, until a fault reset.
+Quick stop (controlword, option code 2): brake on the quick-stop ramp at
+``quick_stop_torque`` until the wheel stands, then the power stage is off (zero motor
+torque) and the holding brake is on.  A watchdog trip (no RPDO for ``watchdog_s``) or a lost
+master heartbeat is a fault; its reaction (0x605E) is by default 0: power stage off and
+holding brake on at once, zero torque ("silence means quick stop, zero torque"); with 2 the
+quick-stop ramp runs first.  FAULT holds the brake until a fault reset.
 """
 
 from __future__ import annotations
@@ -86,7 +88,8 @@ class DriveFirmware(FirmwareNode):
             self.state = S.QUICK_STOP_ACTIVE
 
     def _fault(self) -> None:
-        if self.state in (S.OPERATION_ENABLED, S.QUICK_STOP_ACTIVE, S.SWITCHED_ON):
+        ramp = self.sdo_value(0x605E) == 2
+        if ramp and self.state in (S.OPERATION_ENABLED, S.QUICK_STOP_ACTIVE, S.SWITCHED_ON):
             self.state = S.FAULT_REACTION_ACTIVE
         elif self.state is not S.FAULT_REACTION_ACTIVE:
             self.state = S.FAULT

@@ -38,9 +38,13 @@ def test_params_unknown_and_missing_keys(tmp_path):
 def test_scene_specs_and_friction_patch(tmp_path):
     s = parse_scene("step:height=0.2,x=3,mu=0.6,patch_mu=0.3,patch_x=5,patch_length=2")
     assert s.height(2.9) == 0.0 and s.height(3.0) == pytest.approx(0.2)
-    assert s.mu_at(4.9) == 0.6 and s.mu_at(5.0) == 0.3 and s.mu_at(7.0) == 0.3 and s.mu_at(7.1) == 0.6
+    assert (
+        s.mu_at(4.9) == 0.6 and s.mu_at(5.0) == 0.3 and s.mu_at(7.0) == 0.3 and s.mu_at(7.1) == 0.6
+    )
     st = parse_scene("stairs:rise=0.1,run=0.3,steps=3,x=1")
-    assert [st.height(x) for x in (0.9, 1.1, 1.4, 1.7, 5.0)] == pytest.approx([0, 0.1, 0.2, 0.3, 0.3])
+    assert [st.height(x) for x in (0.9, 1.1, 1.4, 1.7, 5.0)] == pytest.approx(
+        [0, 0.1, 0.2, 0.3, 0.3]
+    )
     sg = parse_scene("sine-ground:amplitude=0.05,wavelength=2,x=0")
     assert sg.height(0.5) == pytest.approx(0.05)
     assert sg.slope(0.0) == pytest.approx(0.05 * math.pi)
@@ -84,7 +88,9 @@ def test_csv_path(tmp_path):
         parse_path(str(f))
 
 
-@pytest.mark.parametrize("spec", ["line:length=-1", "spiral:turns=2", "circle:radius=0", "sine:wave=2"])
+@pytest.mark.parametrize(
+    "spec", ["line:length=-1", "spiral:turns=2", "circle:radius=0", "sine:wave=2"]
+)
 def test_bad_paths(spec):
     with pytest.raises(ConfigError):
         parse_path(spec)

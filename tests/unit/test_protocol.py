@@ -34,7 +34,7 @@ def test_drive_rpdo_golden_bytes():
 def test_drive_tpdo_golden_bytes_decode():
     tpdo = pdo_layouts("drive", 6)["tpdo1"]
     assert tpdo.cob_id == 0x186
-    values = tpdo.decode(bytes.fromhex("3702" "38ff" "a00f0000"))
+    values = tpdo.decode(bytes.fromhex("370238ffa00f0000"))
     assert values["statusword"] == 0x0237
     assert values["torque_actual_value"] == pytest.approx(-200 * 0.04)
     assert values["velocity_actual_value"] == pytest.approx(4.0)
@@ -81,7 +81,9 @@ def test_strict_encoding_raises_and_clip_saturates():
     clipped = rpdo.decode(rpdo.encode(too_big, clip=True))
     assert clipped["target_torque"] == pytest.approx(32767 * 0.04)
     with pytest.raises(EncodeError):
-        rpdo.encode({"controlword": 0, "target_torque": float("nan"), "target_velocity": 0.0}, clip=True)
+        rpdo.encode(
+            {"controlword": 0, "target_torque": float("nan"), "target_velocity": 0.0}, clip=True
+        )
 
 
 def test_malformed_frame_is_a_protocol_error():
@@ -108,7 +110,10 @@ def test_402_quick_stop_and_fault_reset_edge():
     assert next_state(State402.FAULT, CW_FAULT_RESET, 0) is State402.SWITCH_ON_DISABLED
     assert next_state(State402.FAULT, CW_FAULT_RESET, CW_FAULT_RESET) is State402.FAULT
     # Enable operation straight from SWITCH ON DISABLED is refused (needs shutdown first).
-    assert next_state(State402.SWITCH_ON_DISABLED, CW_ENABLE_OPERATION, 0) is State402.SWITCH_ON_DISABLED
+    assert (
+        next_state(State402.SWITCH_ON_DISABLED, CW_ENABLE_OPERATION, 0)
+        is State402.SWITCH_ON_DISABLED
+    )
 
 
 @pytest.mark.parametrize("state", list(State402))
@@ -136,7 +141,9 @@ def test_bus_budget_at_100_hz_is_within_35_percent():
 
 
 def test_identity_objects_distinguish_device_types():
-    codes = {object_dictionary(t, 1)[0x1018][2].default for t in
-             ("drive", "pump", "inclinometer", "ultrasonic", "bumper")}
+    codes = {
+        object_dictionary(t, 1)[0x1018][2].default
+        for t in ("drive", "pump", "inclinometer", "ultrasonic", "bumper")
+    }
     assert len(codes) == 5
     assert struct.calcsize("<Hhi") == 8

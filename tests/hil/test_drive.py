@@ -1,0 +1,131 @@
+"""Driving over the bus against the emulator process; judged by the emulator's ground truth."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from roburoc_driver.analysis.truth import load_truth, tracking_metrics
+from roburoc_driver.loop import RunConfig, run_driver
+from roburoc_driver.model.params import load_params
+from roburoc_driver.planning.paths import parse_path
+
+
+@pytest.mark.parametrize("clock", ["realtime", "lockstep"])
+def test_five_metre_line_ends_within_20_cm_by_ground_truth(
+    bus_spec, start_emulator, tmp_path, clock
+):
+    start_emulator(bus_spec, "--clock", clock)
+    path = parse_path("line:length=5")
+    result = run_driver(
+        load_params(),
+        bus_spec,
+        RunConfig(path, speed=1.0, duration=20, clock=clock),
+        str(tmp_path / "driver.mcap"),
+        progress=lambda m: None,
+    )
+    assert result.completed and not result.safe_stops
+    emu_stop = start_emulator.__closure__  # noqa: F841 - the fixture stops it at teardown
+    time.sleep(0.6)  # truth flushed every 0.5 s
+    truth = load_truth(tmp_path / "emulator.mcap")
+    metrics = tracking_metrics(truth, path)
+    assert abs(metrics["final_x_m"] - 5.0) <= 0.2, metrics
+    assert abs(metrics["final_y_m"]) <= 0.2, metrics
+    # It really drove: the truth saw the robot moving at about the commanded speed.
+    assert truth.u.max() == pytest.approx(1.0, abs=0.15)
+
+
+def _drive_process(bus_spec, *args):
+    return subprocess.Popen(
+        [sys.executable, "-m", "cli", "drive", "--bus", str(bus_spec), *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
+
+
+def test_sigkill_of_the_driver_stops_the_wheels_within_150_ms(bus_spec, start_emulator, tmp_path):
+    emu = start_emulator(bus_spec, "--clock", "realtime")
+    drv = _drive_process(
+        bus_spec, "--path", "line:length=100", "--speed", "1.0", "--duration", "60"
+    )
+    try:
+        for line in drv.stdout:
+            if line.startswith("drives enabled"):
+                break
+        time.sleep(3.0)  # cruising at 1 m/s
+        t_kill = time.time_ns()
+        os.kill(drv.pid, signal.SIGKILL)
+        drv.wait(5)
+        time.sleep(1.0)
+    finally:
+        if drv.poll() is None:
+            drv.kill()
+    emu.stop()
+    truth = load_truth(tmp_path / "emulator.mcap")
+    after = truth.log_time_ns >= t_kill
+    speeds = np.abs(truth.wheel_speeds[after])
+    times = truth.log_time_ns[after]
+    assert speeds[0].min() > 3.0, "the robot was not driving when the driver was killed"
+    stopped = np.all(speeds < 0.05, axis=1)
+    # First sample from which every wheel stands still for good.
+    moving = np.nonzero(~stopped)[0]
+    first_still = moving[-1] + 1 if len(moving) else 0
+    assert first_still < len(times), "wheels never stopped"
+    delay_ms = (times[first_still] - t_kill) / 1e6
+    assert delay_ms <= 150.0, f"wheels stopped {delay_ms:.0f} ms after SIGKILL"
+
+
+def test_silenced_node_causes_a_safe_stop_that_names_it(bus_spec, start_emulator, tmp_path):
+    start_emulator(bus_spec, "--fault", "silence:node=9,at=1.5")
+    path = parse_path("line:length=100")
+    messages: list[str] = []
+    result = run_driver(
+        load_params(),
+        bus_spec,
+        RunConfig(path, speed=1.0, duration=20),
+        str(tmp_path / "driver.mcap"),
+        progress=messages.append,
+    )
+    assert len(result.safe_stops) == 1
+    stop = result.safe_stops[0]
+    assert stop["node"] == "inclinometer_middle"
+    assert "inclinometer_middle (node 9)" in stop["text"]
+    assert any("SAFE STOP" in m and "inclinometer_middle" in m for m in messages)
+    # Silenced 1.5 s after OPERATIONAL; 3 heartbeats (300 ms) later the driver stops.
+    assert 1.5 < stop["t"] < 1.5 + 0.3 + 0.5
+    assert not result.completed
+    time.sleep(0.6)
+    truth = load_truth(tmp_path / "emulator.mcap")
+    assert np.all(np.abs(truth.wheel_speeds[-5:]) < 0.05), (
+        "wheels still turning after the safe stop"
+    )
+
+
+def test_bad_options_exit_2_with_one_line_and_no_run_dir(tmp_path):
+    for args in (
+        ["--scene", "lava"],
+        ["--path", "spiral"],
+        ["--speed", "-1"],
+        ["--rate", "2000"],
+        ["--params", str(tmp_path / "none.toml")],
+        ["--controller", "magic"],
+    ):
+        out = subprocess.run(
+            [sys.executable, "-m", "cli", "sim", "--out", str(tmp_path / "run"), *args],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert out.returncode == 2, (args, out.stderr)
+        assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr, (
+            out.stderr
+        )
+        assert not (tmp_path / "run").exists()
