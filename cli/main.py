@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import click
 
+from cli.bench import bench
 from cli.drive import drive
 from cli.emulate import emulate
 from cli.nodes import nodes
@@ -23,6 +24,7 @@ cli.add_command(emulate)
 cli.add_command(drive)
 cli.add_command(nodes)
 cli.add_command(sim)
+cli.add_command(bench)
 
 
 def main() -> None:

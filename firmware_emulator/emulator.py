@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import random
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -155,6 +156,9 @@ class Emulator:
         return nodes
 
     def start(self) -> None:
+        # Frames hop across 3-4 threads per SYNC; the default 5 ms GIL switch interval would
+        # add milliseconds of latency to every hop while the physics thread computes.
+        sys.setswitchinterval(0.0005)
         self.world = World(self.params, self.scene)
         self.world.settle()
         self.ctx.world = self.world

@@ -9,6 +9,7 @@ exists, else python-can-remote on 127.0.0.1 at the default port, which the emula
 from __future__ import annotations
 
 import os
+import socket
 from dataclasses import dataclass
 from urllib.parse import urlparse
 
@@ -93,9 +94,15 @@ def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC
             "use --bus remote:ws://127.0.0.1:PORT"
         )
     try:
-        return can.Bus(interface=spec.interface, channel=spec.channel, **kwargs)
+        bus = can.Bus(interface=spec.interface, channel=spec.channel, **kwargs)
     except Exception as exc:  # python-can raises many types (OSError, CanError, ...)
         hint = ""
         if spec.interface == "remote":
             hint = " (is `roburoc emulate` running and serving this port?)"
         raise BusError(f"cannot open bus {spec}: {exc}{hint}") from None
+    sock = getattr(bus, "socket", None)
+    if spec.interface == "remote" and isinstance(sock, socket.socket):
+        # python-can-remote's client leaves Nagle on: with delayed ACKs every small frame
+        # waits ~40 ms. The server side already disables it.
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    return bus

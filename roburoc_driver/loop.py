@@ -3,13 +3,16 @@
 tick k (deadline t0 + k T): SYNC -> wait for the tick's TPDOs (at most half a period in
 realtime) -> snapshot -> estimate -> reference -> safety check -> controller -> RPDOs.
 Lateness is the SYNC's delay past its deadline; an overrun is a tick that finished after the
-next deadline.  In lockstep the emulator advances one period per SYNC, so the loop runs as
-fast as the pair allows and waits for every TPDO.
+next deadline.  A loop more than a period behind skips the deadlines it missed (counted in
+``skipped``) instead of running late forever, as a real-time task would.  In lockstep the
+emulator advances one period per SYNC, so the loop runs as fast as the pair allows and
+waits for every TPDO.
 """
 
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -29,7 +32,7 @@ from roburoc_driver.network import EMCY_TEXT, Master, describe
 from roburoc_driver.planning.paths import Path, Planner, SpeedProfile
 from roburoc_driver.protocol.budget import measured_load_percent
 from roburoc_driver.protocol.cia402 import State402
-from roburoc_driver.protocol.nodes import DRIVE_IDS, INCLINOMETER_IDS, PUMP_ID, ULTRASONIC_IDS
+from roburoc_driver.protocol.nodes import DRIVE_IDS, INCLINOMETER_IDS, PUMP_ID
 
 
 @dataclass(frozen=True)
@@ -48,6 +51,7 @@ class RunResult:
     lateness_ms: list[float] = field(default_factory=list)
     work_ms: list[float] = field(default_factory=list)
     overruns: int = 0
+    skipped: int = 0  # deadlines missed altogether (loop more than a period behind)
     missing_tpdo_ticks: int = 0
     safe_stops: list[dict] = field(default_factory=list)
     events: list[dict] = field(default_factory=list)
@@ -65,6 +69,7 @@ class RunResult:
             "lateness_p99_ms": float(np.percentile(lat, 99)),
             "lateness_max_ms": float(lat.max()),
             "overruns": self.overruns,
+            "skipped_deadlines": self.skipped,
             "missing_tpdo_ticks": self.missing_tpdo_ticks,
             "bus_load_percent": self.bus_load_percent,
             "safe_stops": len(self.safe_stops),
@@ -101,7 +106,6 @@ class Loop:
         self.result = RunResult()
         self._emcy: list[tuple[int, int]] = []
         master.emcy_callbacks.append(lambda node, code, reg: self._emcy.append((node, code)))
-        self.us_every = max(1, round(cfg.rate_hz / params.sensors.ultrasonic_rate_hz))
 
     def _event(self, t: float, kind: str, text: str, node: str | None = None) -> None:
         self.result.events.append({"t": t, "kind": kind, "text": text, "node": node})
@@ -111,6 +115,10 @@ class Loop:
     def _send_command(
         self, snap: Snapshot, cmd: Command, *, enable: bool, quick_stop: bool
     ) -> None:
+        with self.master.batch():
+            self._send_rpdos(snap, cmd, enable=enable, quick_stop=quick_stop)
+
+    def _send_rpdos(self, snap: Snapshot, cmd: Command, *, enable: bool, quick_stop: bool) -> None:
         for i, node in enumerate(DRIVE_IDS):
             cw = controlword_for(snap.drives[i].state, enable=enable, quick_stop=quick_stop)
             if quick_stop or not enable or snap.drives[i].state is not State402.OPERATION_ENABLED:
@@ -132,22 +140,28 @@ class Loop:
         enable_deadline = 3.0
         t0 = time.monotonic()
         self.master.tap.take_dlcs()
-        k = 0
+        k = 0  # ticks run
+        n = 0  # deadline slot of this tick (n >= k once deadlines are skipped)
+        last_n = -1
         est: Estimate | None = None
         while True:
-            deadline = t0 + k * T
+            deadline = t0 + n * T
             if not lockstep:
                 delay = deadline - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
+                elif -delay > T:
+                    behind = int(-delay / T)
+                    r.skipped += behind
+                    n += behind
+                    deadline = t0 + n * T
             start = time.monotonic()
             lateness = 0.0 if lockstep else (start - deadline) * 1e3
             self.master.heartbeat()
             self.master.send_sync()
-            t = k * T
+            t = n * T
+            # The rangers answer every Nth SYNC counted from their own start: not waited for.
             expected = set(DRIVE_IDS) | {PUMP_ID} | set(INCLINOMETER_IDS)
-            if k % self.us_every == 0:
-                expected |= set(ULTRASONIC_IDS)
             if phase == "enable" and k == 0:
                 expected = set()
             wait_until = 0.2 if lockstep else max(0.0, deadline + 0.5 * T - time.monotonic())
@@ -157,7 +171,8 @@ class Loop:
             if missing and k > 2:
                 r.missing_tpdo_ticks += 1
             snap = self.devices.snapshot()
-            est = self.odometry.update(snap, t, T)
+            est = self.odometry.update(snap, t, (n - last_n) * T if last_n >= 0 else T)
+            last_n = n
             ref: Reference | None = None
             cmd = Command.stop()
             enable = phase in ("enable", "run", "settle")
@@ -226,7 +241,7 @@ class Loop:
             self._send_command(snap, cmd, enable=enable, quick_stop=quick_stop)
             end = time.monotonic()
             work_ms = (end - start) * 1e3
-            overrun = not lockstep and end > t0 + (k + 1) * T
+            overrun = not lockstep and end > t0 + (n + 1) * T
             r.overruns += int(overrun)
             if phase != "enable":
                 r.lateness_ms.append(lateness)
@@ -249,9 +264,10 @@ class Loop:
                     },
                 )
             k += 1
+            n += 1
             r.ticks = k
         r.wall_s = time.monotonic() - t0
-        r.sim_s = k * T
+        r.sim_s = n * T
         r.bus_load_percent = measured_load_percent(
             self.master.tap.take_dlcs(), r.wall_s, self.p.bus.bitrate
         )
@@ -272,6 +288,8 @@ def run_driver(
         raise ConfigError(f"--speed must be in (0, {vmax:.2f}] m/s")
     if not cfg.duration > 0:
         raise ConfigError("--duration must be > 0 s")
+    # The bus thread must get the GIL quickly when a TPDO arrives (default switch: 5 ms).
+    sys.setswitchinterval(0.0005)
     log = DriverLog(log_path) if log_path else None
     can_bus = open_bus(bus)
     master = Master(can_bus, params)

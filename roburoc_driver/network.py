@@ -7,9 +7,10 @@ before anything else sees it.
 from __future__ import annotations
 
 import contextlib
+import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import can
@@ -135,6 +136,20 @@ class Master:
     # --- services -------------------------------------------------------------------------
     def send(self, can_id: int, data: bytes) -> None:
         self.network.send_message(can_id, data)
+
+    @contextlib.contextmanager
+    def batch(self) -> Iterator[None]:
+        """Frames sent inside leave in one TCP segment on a remote bus (TCP_CORK): one
+        syscall wake-up per tick instead of one per frame.  No effect on other buses."""
+        sock = getattr(self.network.bus, "socket", None)
+        cork = isinstance(sock, socket.socket) and hasattr(socket, "TCP_CORK")
+        if cork:
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_CORK, 1)
+        try:
+            yield
+        finally:
+            if cork:
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_CORK, 0)
 
     def send_sync(self) -> None:
         self.network.send_message(0x80, b"")

@@ -69,7 +69,7 @@ class Snapshot:
                 for n, (r, p) in zip(INCLINOMETER_IDS, self.inclinometers, strict=True)
             ],
             "ultrasonic": [
-                {"node": n, "range": r, "echo": e}
+                {"node": n, "range": r if e else None, "echo": e}
                 for n, r, e in zip(ULTRASONIC_IDS, self.ranges, self.echoes, strict=True)
             ],
             "bumpers": [

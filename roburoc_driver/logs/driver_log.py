@@ -5,13 +5,16 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict
+from dataclasses import fields
 from pathlib import Path
 
 from roburoc_driver.control.types import Command, Estimate, Reference
 from roburoc_driver.devices.proxies import Snapshot
 from roburoc_driver.logs import schemas as S
 from roburoc_driver.logs.mcap_log import McapLog
+
+_ESTIMATE_FIELDS = tuple(f.name for f in fields(Estimate))
+_REFERENCE_FIELDS = tuple(f.name for f in fields(Reference))
 
 TOPICS = {
     "/can/frames": ("roburoc.CanFrame", S.FRAME_SCHEMA),
@@ -66,9 +69,12 @@ class DriverLog:
         now = time.time_ns()
         w = self.log.write
         w("/driver/devices", snap.to_json(t), now)
-        w("/driver/estimate", asdict(est), now)
+        e = {f: getattr(est, f) for f in _ESTIMATE_FIELDS}  # asdict() deep-copies: slow
+        e["ranges"] = [r if math.isfinite(r) else None for r in est.ranges]
+        w("/driver/estimate", e, now)
         if ref is not None:
-            w("/driver/reference", {"t": t, **asdict(ref)}, now)
+            r = {f: getattr(ref, f) for f in _REFERENCE_FIELDS}
+            w("/driver/reference", {"t": t, **r}, now)
         w(
             "/driver/command",
             {

@@ -1,0 +1,92 @@
+"""`roburoc bench`: speed and capacity, measured (never asserted by tests)."""
+
+from __future__ import annotations
+
+import os
+import platform
+import shutil
+import tempfile
+from pathlib import Path as FsPath
+
+import click
+
+from cli.common import handle_errors, params_option, print_json
+
+
+@click.group()
+def bench() -> None:
+    """Benchmarks: `loop` (real-time loop against the emulator)."""
+
+
+def machine() -> str:
+    return f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
+
+
+@bench.command("loop")
+@click.option(
+    "--seconds", type=float, default=10.0, show_default=True, help="Loop time per configuration, s."
+)
+@params_option
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@click.option("--out", metavar="DIR", default=None, help="Keep the runs' logs here.")
+@handle_errors
+def loop(seconds: float, params_file: str | None, as_json: bool, out: str | None) -> None:
+    """Lateness p50/p99/max and overruns of the realtime loop at 100 Hz and 500 Hz, and the
+    lockstep real-time factor at 100 Hz, each against a fresh emulator process."""
+    from cli.simrun import SimSetup, choose_bus, simulate
+    from roburoc_driver.errors import ConfigError
+    from roburoc_driver.loop import RunConfig
+    from roburoc_driver.model.params import load_params
+    from roburoc_driver.planning.paths import parse_path
+
+    if not 1.0 <= seconds <= 600:
+        raise ConfigError("--seconds must be in [1, 600]")
+    params = load_params(params_file)
+    base = FsPath(out) if out else FsPath(tempfile.mkdtemp(prefix="roburoc-bench-"))
+    path = parse_path("line:length=1000")
+    rows = []
+    try:
+        for clock, rate in (("realtime", 100.0), ("realtime", 500.0), ("lockstep", 100.0)):
+            d = base / f"{clock}-{rate:g}hz"
+            d.mkdir(parents=True, exist_ok=True)
+            cfg = RunConfig(path, "kinematic", 0.5, seconds, rate, clock)
+            setup = SimSetup(params, params_file, "flat", cfg, choose_bus(None), d)
+            if not as_json:
+                click.echo(f"running {clock} at {rate:g} Hz for {seconds:g} s ...", err=True)
+            _, s = simulate(setup, progress=lambda m: None)
+            rows.append(
+                {
+                    k: s[k]
+                    for k in (
+                        "ticks",
+                        "lateness_p50_ms",
+                        "lateness_p99_ms",
+                        "lateness_max_ms",
+                        "overruns",
+                        "skipped_deadlines",
+                        "bus_load_percent",
+                        "real_time_factor",
+                        "missing_tpdo_ticks",
+                    )
+                }
+                | {"clock": clock, "rate_hz": rate}
+            )
+    finally:
+        if not out:
+            shutil.rmtree(base, ignore_errors=True)
+    result = {"machine": machine(), "seconds": seconds, "runs": rows}
+    if as_json:
+        print_json(result)
+        return
+    click.echo(f"machine: {machine()}")
+    click.echo(
+        f"{'clock':<9} {'rate':>6} {'ticks':>6} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} "
+        f"{'overruns':>8} {'skipped':>7} {'bus %':>6} {'RTF':>6}"
+    )
+    for r in rows:
+        click.echo(
+            f"{r['clock']:<9} {r['rate_hz']:>6g} {r['ticks']:>6} {r['lateness_p50_ms']:>7.3f} "
+            f"{r['lateness_p99_ms']:>7.3f} {r['lateness_max_ms']:>7.2f} {r['overruns']:>8} "
+            f"{r['skipped_deadlines']:>7} "
+            f"{r['bus_load_percent']:>6.1f} {r['real_time_factor']:>6.2f}"
+        )
