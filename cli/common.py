@@ -70,12 +70,22 @@ def params_option(fn: Callable[..., Any]) -> Callable[..., Any]:
     )(fn)
 
 
-def run_options(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """Options shared by `sim` and `drive`."""
+def run_options(
+    scene: str = "flat", path: str = "line:length=5"
+) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """Options shared by `sim` and `drive` (with their own defaults)."""
+
+    def deco(fn: Callable[..., Any]) -> Callable[..., Any]:
+        return _run_options(fn, scene, path)
+
+    return deco
+
+
+def _run_options(fn: Callable[..., Any], scene: str, path: str) -> Callable[..., Any]:
     options = [
         click.option(
             "--scene",
-            default="flat",
+            default=scene,
             show_default=True,
             metavar="SPEC",
             help="NAME[:key=value,...] (flat, step, stairs, sine-ground, friction) or a "
@@ -84,7 +94,7 @@ def run_options(fn: Callable[..., Any]) -> Callable[..., Any]:
         click.option(
             "--path",
             "path_spec",
-            default="line:length=5",
+            default=path,
             show_default=True,
             metavar="SPEC",
             help="line:length=L, circle:radius=R, sine:amplitude=A,wavelength=L,length=D "
@@ -94,7 +104,7 @@ def run_options(fn: Callable[..., Any]) -> Callable[..., Any]:
             "--controller",
             default="kinematic",
             show_default=True,
-            help="Path-following controller.",
+            help="kinematic (pure pursuit, velocity mode) or sliding-mode (torque mode).",
         ),
         click.option(
             "--speed", type=float, default=1.0, show_default=True, help="Cruise speed, m/s."

@@ -19,7 +19,7 @@ from cli.common import (
 @click.command()
 @bus_option
 @params_option
-@run_options
+@run_options()
 @click.option(
     "--clock",
     type=click.Choice(("realtime", "lockstep")),

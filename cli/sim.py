@@ -8,9 +8,13 @@ import click
 
 from cli.common import EXIT_SAFE_STOP, handle_errors, params_option, print_json, run_options
 
+# The built-in run: gentle rolling ground under an 8 m line, about 15 s of driving.
+SIM_SCENE = "sine-ground:amplitude=0.04,wavelength=2.5"
+SIM_PATH = "line:length=8"
+
 
 @click.command()
-@run_options
+@run_options(scene=SIM_SCENE, path=SIM_PATH)
 @params_option
 @click.option(
     "--clock",

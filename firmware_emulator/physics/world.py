@@ -95,7 +95,8 @@ class World:
         for j in self.wheel_joints:
             # Tyre compliance: soft contact gives continuous normal forces (ground truth).
             c.changeDynamics(
-                self.robot, j, contactStiffness=ph.tyre_stiffness, contactDamping=ph.tyre_damping
+                self.robot, j, contactStiffness=ph.tyre_stiffness, contactDamping=ph.tyre_damping,
+                anisotropicFriction=[1.0, ph.tyre_lateral_ratio, 1.0],  # local y = the axle
             )
         self._read_joints()
 

@@ -17,7 +17,7 @@ class Controller(Protocol):
 
 
 def controller_names() -> tuple[str, ...]:
-    return ("kinematic",)
+    return ("kinematic", "sliding-mode")
 
 
 def make_controller(name: str, params: Params, path: Path) -> Controller:
@@ -25,4 +25,8 @@ def make_controller(name: str, params: Params, path: Path) -> Controller:
         from roburoc_driver.control.kinematic import KinematicController
 
         return KinematicController(params, path)
+    if name == "sliding-mode":
+        from roburoc_driver.control.sliding_mode import SlidingModeController
+
+        return SlidingModeController.from_params(params)
     raise ConfigError(f"unknown controller {name!r}: choose one of {', '.join(controller_names())}")

@@ -88,6 +88,7 @@ class Physics:
     ground_mu: float
     tyre_stiffness: float
     tyre_damping: float
+    tyre_lateral_ratio: float
     gravity: float
     truth_decimation: int
     seed: int
