@@ -12,16 +12,18 @@ import numpy as np
 import pytest
 
 from roburoc_driver.analysis.truth import load_truth, tracking_metrics
+from roburoc_driver.logs.mcap_log import LogReadResult, read_messages
 from roburoc_driver.loop import RunConfig, run_driver
 from roburoc_driver.model.params import load_params
 from roburoc_driver.planning.paths import parse_path
+from roburoc_driver.protocol.budget import load_percent
 
 
 @pytest.mark.parametrize("clock", ["realtime", "lockstep"])
 def test_five_metre_line_ends_within_20_cm_by_ground_truth(
     bus_spec, start_emulator, tmp_path, clock
 ):
-    start_emulator(bus_spec, "--clock", clock)
+    emu = start_emulator(bus_spec, "--clock", clock)
     path = parse_path("line:length=5")
     result = run_driver(
         load_params(),
@@ -31,14 +33,18 @@ def test_five_metre_line_ends_within_20_cm_by_ground_truth(
         progress=lambda m: None,
     )
     assert result.completed and not result.safe_stops
-    emu_stop = start_emulator.__closure__  # noqa: F841 - the fixture stops it at teardown
-    time.sleep(0.6)  # truth flushed every 0.5 s
+    emu.stop()  # closes the emulator's log cleanly
     truth = load_truth(tmp_path / "emulator.mcap")
+    assert not truth.truncated
     metrics = tracking_metrics(truth, path)
     assert abs(metrics["final_x_m"] - 5.0) <= 0.2, metrics
     assert abs(metrics["final_y_m"]) <= 0.2, metrics
     # It really drove: the truth saw the robot moving at about the commanded speed.
     assert truth.u.max() == pytest.approx(1.0, abs=0.15)
+    if clock == "realtime":
+        # The bus load measured from the frames of the run agrees with the EDS budget.
+        assert result.bus_load_percent <= 35.0
+        assert result.bus_load_percent == pytest.approx(load_percent(100.0), abs=2.0)
 
 
 def _drive_process(bus_spec, *args):
@@ -54,7 +60,15 @@ def _drive_process(bus_spec, *args):
 def test_sigkill_of_the_driver_stops_the_wheels_within_150_ms(bus_spec, start_emulator, tmp_path):
     emu = start_emulator(bus_spec, "--clock", "realtime")
     drv = _drive_process(
-        bus_spec, "--path", "line:length=100", "--speed", "1.0", "--duration", "60"
+        bus_spec,
+        "--path",
+        "line:length=100",
+        "--speed",
+        "1.0",
+        "--duration",
+        "60",
+        "--log",
+        str(tmp_path / "driver.mcap"),
     )
     try:
         for line in drv.stdout:
@@ -81,6 +95,11 @@ def test_sigkill_of_the_driver_stops_the_wheels_within_150_ms(bus_spec, start_em
     assert first_still < len(times), "wheels never stopped"
     delay_ms = (times[first_still] - t_kill) / 1e6
     assert delay_ms <= 150.0, f"wheels stopped {delay_ms:.0f} ms after SIGKILL"
+    # The killed driver's MCAP is readable and lost at most about one second.
+    res = LogReadResult()
+    frames = [lt for _, lt, _ in read_messages(tmp_path / "driver.mcap", {"/can/frames"}, res)]
+    assert res.truncated and frames
+    assert (t_kill - frames[-1]) / 1e9 <= 1.0
 
 
 def test_silenced_node_causes_a_safe_stop_that_names_it(bus_spec, start_emulator, tmp_path):
