@@ -120,7 +120,9 @@ class Emulator:
             return open_bus(self.spec)
         host, port = self.spec.remote_host, self.spec.remote_port
         if host not in ("127.0.0.1", "localhost"):
-            raise BusError(f"the emulator serves python-can-remote on 127.0.0.1 only, not {host}")
+            raise ConfigError(
+                f"the emulator serves python-can-remote on 127.0.0.1 only, not {host}"
+            )
         from can_remote import RemoteServer
 
         channel = f"roburoc-emulator-{port}"

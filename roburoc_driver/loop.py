@@ -53,6 +53,7 @@ class RunResult:
     overruns: int = 0
     skipped: int = 0  # deadlines missed altogether (loop more than a period behind)
     missing_tpdo_ticks: int = 0
+    bad_frames: int = 0  # TPDOs that did not decode (wrong length): dropped, never used
     safe_stops: list[dict] = field(default_factory=list)
     events: list[dict] = field(default_factory=list)
     bus_load_percent: float = 0.0
@@ -71,6 +72,7 @@ class RunResult:
             "overruns": self.overruns,
             "skipped_deadlines": self.skipped,
             "missing_tpdo_ticks": self.missing_tpdo_ticks,
+            "bad_frames": self.bad_frames,
             "bus_load_percent": self.bus_load_percent,
             "safe_stops": len(self.safe_stops),
             "safe_stop_reasons": [s["text"] for s in self.safe_stops],
@@ -272,6 +274,7 @@ class Loop:
             self.master.tap.take_dlcs(), r.wall_s, self.p.bus.bitrate
         )
         r.final_estimate = est
+        r.bad_frames = self.devices.decode_errors
         return r
 
 
