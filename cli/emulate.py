@@ -51,7 +51,7 @@ def emulate(
     log_path: str | None,
     faults: tuple[str, ...],
 ) -> None:
-    """Run the 14 firmware nodes of RobuROC6 around a pybullet world.
+    """Run the 16 firmware nodes of RobuROC6 around a pybullet world.
 
     With the default transport the bus is served with python-can-remote on 127.0.0.1 only;
     attach a driver (`roburoc drive`) or any python-can tool, e.g.
@@ -77,7 +77,10 @@ def emulate(
     signal.signal(signal.SIGINT, on_signal)
     try:
         em.start()
-        click.echo(f"{READY}: 14 nodes on {spec} ({spec.source}); scene {sc.spec()}; clock {clock}")
+        click.echo(
+            f"{READY}: {len(em.nodes)} nodes on {spec} ({spec.source}); scene {sc.spec()}; "
+            f"clock {clock}"
+        )
         while not em.wait(0.2):
             pass
     finally:

@@ -1,4 +1,4 @@
-"""The emulator process: 14 firmware nodes on one CAN bus around a pybullet world.
+"""The emulator process: 16 firmware nodes on one CAN bus around a pybullet world.
 
 With a ``remote:`` spec the nodes live on an in-process virtual bus that python-can-remote
 serves on 127.0.0.1 (never another address); any number of clients (the driver,
@@ -23,6 +23,8 @@ from firmware_emulator.nodes.base import FirmwareNode
 from firmware_emulator.nodes.drive import DriveFirmware
 from firmware_emulator.nodes.sensors import (
     BumperFirmware,
+    GnssFirmware,
+    ImuFirmware,
     InclinometerFirmware,
     PumpFirmware,
     UltrasonicFirmware,
@@ -153,8 +155,12 @@ class Emulator:
                 nodes.append(InclinometerFirmware(spec, self.ctx, module=i - 8))
             elif spec.device_type == "ultrasonic":
                 nodes.append(UltrasonicFirmware(spec, self.ctx, front=i == 11))
-            else:
+            elif spec.device_type == "bumper":
                 nodes.append(BumperFirmware(spec, self.ctx, front=i == 13))
+            elif spec.device_type == "imu":
+                nodes.append(ImuFirmware(spec, self.ctx))
+            else:
+                nodes.append(GnssFirmware(spec, self.ctx))
         return nodes
 
     def start(self) -> None:

@@ -25,14 +25,14 @@ from roburoc_driver.control.registry import make_controller
 from roburoc_driver.control.types import Command, DriveMode, Estimate, Reference
 from roburoc_driver.devices.proxies import Devices, Snapshot, controlword_for
 from roburoc_driver.errors import ConfigError, NetworkError
-from roburoc_driver.estimation.odometry import Odometry
+from roburoc_driver.estimation.fusion import Fusion
 from roburoc_driver.logs.driver_log import DriverLog
 from roburoc_driver.model.params import Params
 from roburoc_driver.network import EMCY_TEXT, Master, describe
 from roburoc_driver.planning.paths import Path, Planner, SpeedProfile
 from roburoc_driver.protocol.budget import measured_load_percent
 from roburoc_driver.protocol.cia402 import State402
-from roburoc_driver.protocol.nodes import DRIVE_IDS, INCLINOMETER_IDS, PUMP_ID
+from roburoc_driver.protocol.nodes import DRIVE_IDS, IMU_ID, INCLINOMETER_IDS, PUMP_ID
 
 
 @dataclass(frozen=True)
@@ -104,7 +104,7 @@ class Loop:
         if hasattr(self.controller, "dt"):
             self.controller.dt = self.T
         self.planner = Planner(cfg.path, SpeedProfile(cfg.speed, params.kinematic.accel))
-        self.odometry = Odometry(params)
+        self.odometry = Fusion(params)
         self.result = RunResult()
         self._emcy: list[tuple[int, int]] = []
         master.emcy_callbacks.append(lambda node, code, reg: self._emcy.append((node, code)))
@@ -163,7 +163,7 @@ class Loop:
             self.master.send_sync()
             t = n * T
             # The rangers answer every Nth SYNC counted from their own start: not waited for.
-            expected = set(DRIVE_IDS) | {PUMP_ID} | set(INCLINOMETER_IDS)
+            expected = set(DRIVE_IDS) | {PUMP_ID, IMU_ID} | set(INCLINOMETER_IDS)
             if phase == "enable" and k == 0:
                 expected = set()
             wait_until = 0.2 if lockstep else max(0.0, deadline + 0.5 * T - time.monotonic())

@@ -125,3 +125,56 @@ class BumperFirmware(FirmwareNode):
 
     def sample(self, name: str) -> dict[str, float]:
         return {"read_input_1h_to_8h": 1 if self.pressed else 0}
+
+
+class ImuFirmware(FirmwareNode):
+    """Yaw rate (with a turn-on bias) and specific force of the middle module, body frame."""
+
+    device_type = "imu"
+
+    def __init__(self, spec: Any, ctx: Any) -> None:
+        super().__init__(spec, ctx)
+        self._rng = ctx.rng(spec.node_id)
+        self.yaw_rate = 0.0
+        self.accel = (0.0, 0.0, self.params.physics.gravity)
+        self._v_prev: Any = None
+
+    def physics_step(self, world: Any, dt: float) -> None:
+        yaw_rate, accel, v = world.imu(self._v_prev, dt)
+        self._v_prev = v
+        self.yaw_rate, self.accel = yaw_rate, accel
+
+    def sample(self, name: str) -> dict[str, float]:
+        s = self.params.sensors
+        g = self._rng.gauss
+        return {
+            "yaw_rate": self.yaw_rate + s.gyro_bias + g(0, s.gyro_noise),
+            "acceleration_x": self.accel[0] + g(0, s.accel_noise),
+            "acceleration_y": self.accel[1] + g(0, s.accel_noise),
+            "acceleration_z": self.accel[2] + g(0, s.accel_noise),
+        }
+
+
+class GnssFirmware(FirmwareNode):
+    """RTK position of the middle module at its own 10 Hz (event-driven TPDO)."""
+
+    device_type = "gnss"
+
+    def __init__(self, spec: Any, ctx: Any) -> None:
+        super().__init__(spec, ctx)
+        self._rng = ctx.rng(spec.node_id)
+        self._next = 0.0
+        self.fix = (0.0, 0.0)
+
+    def physics_step(self, world: Any, dt: float) -> None:
+        if world.t < self._next:
+            return
+        self._next = world.t + 1.0 / self.params.sensors.gnss_rate_hz
+        (x, y, _), _ = world.base_pose()
+        s = self.params.sensors.gnss_noise
+        self.fix = (x + self._rng.gauss(0, s), y + self._rng.gauss(0, s))
+        if self.nmt_state == 5 and not self.silenced:
+            self.send_tpdo(self.layouts["tpdo1"])
+
+    def sample(self, name: str) -> dict[str, float]:
+        return {"position_east": self.fix[0], "position_north": self.fix[1]}

@@ -95,7 +95,10 @@ class World:
         for j in self.wheel_joints:
             # Tyre compliance: soft contact gives continuous normal forces (ground truth).
             c.changeDynamics(
-                self.robot, j, contactStiffness=ph.tyre_stiffness, contactDamping=ph.tyre_damping,
+                self.robot,
+                j,
+                contactStiffness=ph.tyre_stiffness,
+                contactDamping=ph.tyre_damping,
                 anisotropicFriction=[1.0, ph.tyre_lateral_ratio, 1.0],  # local y = the axle
             )
         self._read_joints()
@@ -254,6 +257,18 @@ class World:
     def base_pose(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         pos, orn = self.client.getBasePositionAndOrientation(self.robot)
         return pos, self.client.getEulerFromQuaternion(orn)
+
+    def imu(self, v_prev: np.ndarray | None, dt: float) -> tuple[float, tuple, np.ndarray]:
+        """(yaw rate about body z, specific force in the body frame, world velocity)."""
+        c = self.client
+        _, orn = c.getBasePositionAndOrientation(self.robot)
+        lin, ang = c.getBaseVelocity(self.robot)
+        rot = np.array(c.getMatrixFromQuaternion(orn)).reshape(3, 3)
+        v = np.array(lin)
+        a = np.zeros(3) if v_prev is None else (v - v_prev) / dt
+        f = rot.T @ (a + np.array([0.0, 0.0, self.p.physics.gravity]))
+        w = rot.T @ np.array(ang)
+        return float(w[2]), (float(f[0]), float(f[1]), float(f[2])), v
 
     def module_attitude(self, module: int) -> tuple[float, float]:
         """(roll, pitch) of module 0 front, 1 middle, 2 rear, world frame."""

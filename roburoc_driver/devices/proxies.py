@@ -21,6 +21,8 @@ from roburoc_driver.protocol.cia402 import (
 from roburoc_driver.protocol.nodes import (
     BUMPER_IDS,
     DRIVE_IDS,
+    GNSS_ID,
+    IMU_ID,
     INCLINOMETER_IDS,
     NODES,
     PUMP_ID,
@@ -50,6 +52,9 @@ class Snapshot:
     echoes: tuple[bool, bool]
     bumpers: tuple[bool, bool]
     received: frozenset[int]  # nodes whose TPDO arrived since the previous snapshot
+    imu_yaw_rate: float = 0.0  # rad/s, bias included
+    imu_accel: tuple[float, float, float] = (0.0, 0.0, 0.0)  # specific force, body frame
+    gnss: tuple[float, float] | None = None  # a fix that arrived since the previous snapshot
 
     def to_json(self, t: float) -> dict:
         return {
@@ -75,6 +80,8 @@ class Snapshot:
             "bumpers": [
                 {"node": n, "pressed": p} for n, p in zip(BUMPER_IDS, self.bumpers, strict=True)
             ],
+            "imu": {"yaw_rate": self.imu_yaw_rate, "accel": list(self.imu_accel)},
+            "gnss": None if self.gnss is None else {"east": self.gnss[0], "north": self.gnss[1]},
         }
 
 
@@ -152,7 +159,18 @@ class Devices:
         bumpers = tuple(
             bool(int(v.get(n, {}).get("read_input_1h_to_8h", 0)) & 1) for n in BUMPER_IDS
         )
+        imu = v.get(IMU_ID, {})
+        gnss = v.get(GNSS_ID)
         return Snapshot(
+            imu_yaw_rate=imu.get("yaw_rate", 0.0),
+            imu_accel=(
+                imu.get("acceleration_x", 0.0),
+                imu.get("acceleration_y", 0.0),
+                imu.get("acceleration_z", 0.0),
+            ),
+            gnss=(gnss["position_east"], gnss["position_north"])
+            if gnss is not None and GNSS_ID in received
+            else None,
             drives=tuple(drives),
             pump_pitch=(pump.get("front_pitch_angle", 0.0), pump.get("rear_pitch_angle", 0.0)),
             pump_pressure=pump.get("pressure", 0.0),

@@ -57,6 +57,8 @@ DEVICES_SCHEMA = _obj(
             "items": _obj({"node": INT, "range": NUM_OR_NULL, "echo": BOOL}),
         },
         "bumpers": {"type": "array", "items": _obj({"node": INT, "pressed": BOOL})},
+        "imu": _obj({"yaw_rate": NUM, "accel": _nums(3)}),
+        "gnss": {"type": ["object", "null"]},
     }
 )
 ESTIMATE_SCHEMA = _obj(

@@ -80,6 +80,11 @@ class Sensors:
     ultrasonic_height: float
     encoder_noise: float
     pump_angle_noise_deg: float
+    gyro_noise: float
+    gyro_bias: float
+    accel_noise: float
+    gnss_noise: float
+    gnss_rate_hz: float
 
 
 @dataclass(frozen=True)

@@ -199,6 +199,7 @@ class Planner:
         s, lat = self.path.project(x, y, self.s)
         self.s = max(self.s, s) if s < self.path.length else s
         px, py, heading, curvature = self.path.point(self.s)
-        done = self.s >= self.path.length - self.goal_tolerance
+        self.s = float(self.s)
+        done = bool(self.s >= self.path.length - self.goal_tolerance)
         speed = 0.0 if done else self.profile.at(self.path, self.s, curvature)
         return Reference(self.s, px, py, heading, curvature, speed, lat, done)

@@ -45,8 +45,9 @@ def traffic(
             else:  # event-driven: the event timer, plus changes (rare, not budgeted)
                 per_s = 1000.0 / layout.event_timer_ms if layout.event_timer_ms else 0.0
             lines.append(BudgetLine(f"{node.name}.{name}", per_s, frame_bits_worst(layout.dlc)))
-    # Heartbeats of 14 nodes and the master, one byte each.
-    lines.append(BudgetLine("heartbeats", 15 * 1000.0 / heartbeat_ms, frame_bits_worst(1)))
+    # Heartbeats of every node and the master, one byte each.
+    beats = (len(NODES) + 1) * 1000.0 / heartbeat_ms
+    lines.append(BudgetLine("heartbeats", beats, frame_bits_worst(1)))
     return lines
 
 

@@ -29,6 +29,8 @@ NODES: tuple[NodeSpec, ...] = (
     NodeSpec(12, "ultrasonic_rear", "ultrasonic"),
     NodeSpec(13, "bumper_front", "bumper"),
     NodeSpec(14, "bumper_rear", "bumper"),
+    NodeSpec(15, "imu", "imu"),  # issue 4: yaw rate and accelerations of the middle module
+    NodeSpec(16, "gnss", "gnss"),  # issue 4: RTK position at 10 Hz
 )
 
 BY_ID = {n.node_id: n for n in NODES}
@@ -38,6 +40,8 @@ PUMP_ID = 7
 INCLINOMETER_IDS = (8, 9, 10)
 ULTRASONIC_IDS = (11, 12)
 BUMPER_IDS = (13, 14)
+IMU_ID = 15
+GNSS_ID = 16
 
 
 def node_name(node_id: int) -> str:
@@ -52,4 +56,4 @@ def resolve_node(text: str) -> NodeSpec:
     if text in BY_NAME:
         return BY_NAME[text]
     names = ", ".join(n.name for n in NODES)
-    raise ConfigError(f"unknown node {text!r}: give an id 1-14 or one of {names}")
+    raise ConfigError(f"unknown node {text!r}: give an id 1-{len(NODES)} or one of {names}")

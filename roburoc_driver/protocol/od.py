@@ -15,7 +15,7 @@ from canopen.objectdictionary import ObjectDictionary, ODVariable
 
 from roburoc_driver.errors import ProtocolError
 
-DEVICE_TYPES = ("drive", "pump", "inclinometer", "ultrasonic", "bumper")
+DEVICE_TYPES = ("drive", "pump", "inclinometer", "ultrasonic", "bumper", "imu", "gnss")
 
 
 def eds_path(device_type: str) -> Path:

@@ -16,7 +16,7 @@ from roburoc_driver.network import Master
 from roburoc_driver.protocol.nodes import NODES
 
 
-def test_all_14_nodes_reach_operational(bus_spec, start_emulator):
+def test_all_nodes_reach_operational(bus_spec, start_emulator):
     start_emulator(bus_spec)
     params = load_params()
     master = Master(open_bus(bus_spec), params)
@@ -52,7 +52,7 @@ def test_all_14_nodes_reach_operational(bus_spec, start_emulator):
         )
         assert out.returncode == 0, out.stderr
         rows = json.loads(out.stdout)
-        assert [r["id"] for r in rows] == list(range(1, 15))
+        assert [r["id"] for r in rows] == [n.node_id for n in NODES]
         assert {r["state"] for r in rows} == {"OPERATIONAL"}
         assert all(0 <= r["heartbeat_age_s"] < 0.5 for r in rows), rows
         assert {r["name"] for r in rows} == {n.name for n in NODES}
@@ -83,7 +83,7 @@ def test_malformed_rpdo_gets_emcy_not_a_crash(bus_spec, start_emulator):
 
 def test_nodes_reports_missing_when_bus_is_empty(bus_spec, start_emulator, tmp_path):
     # An emulator serving the port but with every node silenced from the start.
-    faults = [a for n in range(1, 15) for a in ("--fault", f"silence:node={n},at=0")]
+    faults = [a for n in range(1, len(NODES) + 1) for a in ("--fault", f"silence:node={n},at=0")]
     emu = start_emulator(bus_spec, *faults)
     bus = open_bus(bus_spec)
     try:
