@@ -212,7 +212,7 @@ class Loop:
                     ]
                     raise NetworkError("drives did not reach OPERATION ENABLED: " + "; ".join(bad))
             elif phase == "run":
-                ref = self.planner.reference(est.x, est.y)
+                ref = self.planner.reference(est.x, est.y, t)
                 cmd = self.controller.step(est, ref)
                 if not all(math.isfinite(w) for w in (*cmd.wheels, cmd.pump_target)):
                     text = f"controller {cfg.controller} produced a non-finite command {cmd.wheels}"

@@ -194,12 +194,20 @@ class Planner:
         self.profile = profile
         self.goal_tolerance = goal_tolerance
         self.s = 0.0
+        self._speed = 0.0
+        self._t: float | None = None
 
-    def reference(self, x: float, y: float) -> Reference:
+    def reference(self, x: float, y: float, t: float | None = None) -> Reference:
+        """The reference at the estimated position; with ``t`` the speed also ramps up from
+        standstill at the profile's acceleration (a step would spin the wheels)."""
         s, lat = self.path.project(x, y, self.s)
         self.s = max(self.s, s) if s < self.path.length else s
         px, py, heading, curvature = self.path.point(self.s)
         self.s = float(self.s)
         done = bool(self.s >= self.path.length - self.goal_tolerance)
         speed = 0.0 if done else self.profile.at(self.path, self.s, curvature)
+        if t is not None:
+            dt = 0.0 if self._t is None else max(t - self._t, 0.0)
+            speed = min(speed, self._speed + self.profile.accel * dt)
+            self._t, self._speed = t, speed
         return Reference(self.s, px, py, heading, curvature, speed, lat, done)
