@@ -42,13 +42,14 @@ class LockstepGate:
     """SYNCs queued by the bus thread, consumed by the physics thread."""
 
     def __init__(self) -> None:
-        self.q: queue.Queue[float] = queue.Queue()
+        self.q: queue.Queue[int | None] = queue.Queue()
 
-    def post(self, t: float) -> None:
-        self.q.put(t)
+    def post(self, counter: int | None) -> None:
+        self.q.put(counter)
 
-    def get(self, timeout: float) -> float | None:
+    def get(self, timeout: float) -> int | None | bool:
+        """The SYNC counter (None: SYNC without counter); False when none came."""
         try:
             return self.q.get(timeout=timeout)
         except queue.Empty:
-            return None
+            return False

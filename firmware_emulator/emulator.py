@@ -203,11 +203,12 @@ class Emulator:
     # --- bus callbacks --------------------------------------------------------------------
     def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
         self.sync_count += 1
+        counter = data[0] if len(data) >= 1 else None
         if self.clock == "lockstep":
-            self.gate.post(timestamp)
+            self.gate.post(counter)
         else:
             for node in self.nodes:
-                node.on_sync()
+                node.on_sync(counter)
 
     def _on_master_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
         for node in self.nodes:
@@ -249,10 +250,11 @@ class Emulator:
             self.late_steps = pacer.late_steps
             return
         while not self._stop.is_set():
-            if self.gate.get(timeout=0.1) is None:
+            item = self.gate.get(timeout=0.1)
+            if item is False:
                 continue
             for node in self.nodes:
-                node.on_sync()
+                node.on_sync(item)
             period = self.nodes[0].sdo_value(0x1006) / 1e6  # set by the master, us
             n = max(1, round(period / world.dt))
             for _ in range(n):

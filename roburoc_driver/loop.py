@@ -30,9 +30,18 @@ from roburoc_driver.logs.driver_log import DriverLog
 from roburoc_driver.model.params import Params
 from roburoc_driver.network import EMCY_TEXT, Master, describe
 from roburoc_driver.planning.paths import Path, Planner, SpeedProfile
-from roburoc_driver.protocol.budget import measured_load_percent
+from roburoc_driver.protocol.budget import every_nth_sync, measured_load_percent, own_rates
 from roburoc_driver.protocol.cia402 import State402
-from roburoc_driver.protocol.nodes import DRIVE_IDS, IMU_ID, INCLINOMETER_IDS, PUMP_ID
+from roburoc_driver.protocol.nodes import (
+    DRIVE_IDS,
+    GNSS_ID,
+    IMU_ID,
+    INCLINOMETER_IDS,
+    PUMP_ID,
+    ULTRASONIC_IDS,
+)
+
+SYNC_COUNTER_MAX = 240  # CiA 301 synchronous counter overflow value
 
 
 @dataclass(frozen=True)
@@ -108,6 +117,11 @@ class Loop:
         self.result = RunResult()
         self._emcy: list[tuple[int, int]] = []
         master.emcy_callbacks.append(lambda node, code, reg: self._emcy.append((node, code)))
+        own = own_rates(params.sensors)
+        self.own_rate = [
+            (set(ULTRASONIC_IDS), every_nth_sync(own["ultrasonic"], cfg.rate_hz)),
+            ({GNSS_ID}, every_nth_sync(own["gnss"], cfg.rate_hz)),
+        ]
 
     def _event(self, t: float, kind: str, text: str, node: str | None = None) -> None:
         self.result.events.append({"t": t, "kind": kind, "text": text, "node": node})
@@ -160,12 +174,13 @@ class Loop:
             start = time.monotonic()
             lateness = 0.0 if lockstep else (start - deadline) * 1e3
             self.master.heartbeat()
-            self.master.send_sync()
+            counter = k % SYNC_COUNTER_MAX + 1
+            self.master.send_sync(counter)
             t = n * T
-            # The rangers answer every Nth SYNC counted from their own start: not waited for.
             expected = set(DRIVE_IDS) | {PUMP_ID, IMU_ID} | set(INCLINOMETER_IDS)
-            if phase == "enable" and k == 0:
-                expected = set()
+            for nodes, nth in self.own_rate:
+                if (counter - 1) % nth == 0:
+                    expected |= nodes
             wait_until = 0.2 if lockstep else max(0.0, deadline + 0.5 * T - time.monotonic())
             t_wait = time.monotonic()
             missing = self.devices.wait_for(expected, wait_until) if expected else set()
@@ -249,6 +264,7 @@ class Loop:
                 r.lateness_ms.append(lateness)
                 r.work_ms.append(work_ms)
             if self.log:
+                self.log.filter(t, self.odometry)
                 self.log.tick(
                     t,
                     snap,

@@ -19,6 +19,7 @@ from canopen.sdo.exceptions import SdoError
 
 from roburoc_driver.errors import NetworkError
 from roburoc_driver.model.params import Params
+from roburoc_driver.protocol.budget import every_nth_sync, own_rates
 from roburoc_driver.protocol.nodes import NODES, NodeSpec, node_name
 from roburoc_driver.protocol.od import object_dictionary
 
@@ -151,8 +152,10 @@ class Master:
             if cork:
                 sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_CORK, 0)
 
-    def send_sync(self) -> None:
-        self.network.send_message(0x80, b"")
+    def send_sync(self, counter: int) -> None:
+        """SYNC with the CiA 301 counter (1..240): nodes and driver agree on which SYNCs
+        carry the every-Nth-SYNC TPDOs."""
+        self.network.send_message(0x80, bytes([counter]))
 
     def heartbeat(self, state: int = 5) -> None:
         """Master heartbeat, paced by the wall clock whatever the loop rate."""
@@ -250,9 +253,10 @@ class Master:
             ),
             ("cycle period", node.sdo[0x1006], int(round(period_s * 1e6))),
         ]
-        if spec.device_type == "ultrasonic":
-            every = max(1, round(1.0 / period_s / self.params.sensors.ultrasonic_rate_hz))
-            writes.append(("TPDO1 transmission type", node.sdo[0x1800][2], min(every, 240)))
+        own = own_rates(self.params.sensors)
+        if spec.device_type in own:
+            every = every_nth_sync(own[spec.device_type], 1.0 / period_s)
+            writes.append(("TPDO1 transmission type", node.sdo[0x1800][2], every))
         if spec.device_type == "drive":
             factor = node.object_dictionary[0x6072].factor
             writes.append(

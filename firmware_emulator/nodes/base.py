@@ -138,8 +138,10 @@ class FirmwareNode:
         self.on_sdo_write(index, subindex, data)
 
     # --- services -------------------------------------------------------------------------
-    def on_sync(self) -> None:
-        """SYNC: actuate pending synchronous RPDOs, then send the synchronous TPDOs."""
+    def on_sync(self, counter: int | None = None) -> None:
+        """SYNC: actuate pending synchronous RPDOs, then send the synchronous TPDOs (with a
+        SYNC counter, every Nth one is sent when (counter - 1) % N == 0, as the master
+        expects; without, every Nth SYNC counted here)."""
         if self.nmt_state != NMT_OPERATIONAL or self.silenced:
             return
         with self.lock:
@@ -151,7 +153,8 @@ class FirmwareNode:
             if not name.startswith("tpdo"):
                 continue
             ttype = self.sdo_value(0x1800 + int(name[4:]) - 1, 2)
-            if 1 <= ttype <= 240 and self.sync_count % ttype == 0:
+            n = counter - 1 if counter is not None else self.sync_count
+            if 1 <= ttype <= 240 and n % ttype == 0:
                 self.send_tpdo(layout)
 
     def send_tpdo(self, layout: PdoLayout) -> None:

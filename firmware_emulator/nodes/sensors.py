@@ -156,7 +156,7 @@ class ImuFirmware(FirmwareNode):
 
 
 class GnssFirmware(FirmwareNode):
-    """RTK position of the middle module at its own 10 Hz (event-driven TPDO)."""
+    """RTK position of the middle module, a fix every Nth SYNC (the driver sets N for 10 Hz)."""
 
     device_type = "gnss"
 
@@ -167,14 +167,12 @@ class GnssFirmware(FirmwareNode):
         self.fix = (0.0, 0.0)
 
     def physics_step(self, world: Any, dt: float) -> None:
-        if world.t < self._next:
-            return
-        self._next = world.t + 1.0 / self.params.sensors.gnss_rate_hz
         (x, y, _), _ = world.base_pose()
-        s = self.params.sensors.gnss_noise
-        self.fix = (x + self._rng.gauss(0, s), y + self._rng.gauss(0, s))
-        if self.nmt_state == 5 and not self.silenced:
-            self.send_tpdo(self.layouts["tpdo1"])
+        self.fix = (x, y)  # the antenna's true position now; noise is added per fix
 
     def sample(self, name: str) -> dict[str, float]:
-        return {"position_east": self.fix[0], "position_north": self.fix[1]}
+        s = self.params.sensors.gnss_noise
+        return {
+            "position_east": self.fix[0] + self._rng.gauss(0, s),
+            "position_north": self.fix[1] + self._rng.gauss(0, s),
+        }

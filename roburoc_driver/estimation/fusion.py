@@ -1,8 +1,10 @@
 """State estimation: an extended Kalman filter fusing wheel odometry, IMU, GNSS and the
 inclinometers.
 
-State ``[x, y, yaw, gyro_bias]``.  Prediction integrates the wheel-odometry speed (projected
-by the middle module's pitch) along the heading and the IMU yaw rate minus the learnt bias;
+State ``[x, y, yaw, gyro_bias, slip]``.  Prediction integrates the wheel-odometry speed
+times a learnt slip factor (a skid-steer's wheels turn faster than it moves, 5-20 %; the
+slip is a random walk), projected by the middle module's pitch, along the heading, and the
+IMU yaw rate minus the learnt bias; the robot's sideslip is process noise;
 wheel-speed yaw rate is a skid-steer guess (effective track) used only without an IMU.
 Each 10 Hz GNSS fix corrects position and, through the motion, heading and bias; fixes
 more than 5 sigma off are rejected (multipath) and counted.
@@ -27,9 +29,9 @@ class Fusion:
         self.gyro_var = s.gyro_noise**2
         self.gnss_var = s.gnss_noise**2
         self.use_imu, self.use_gnss = use_imu, use_gnss
-        self.s = np.zeros(4)
-        # Start pose known (the run starts at the origin facing +x); bias not known.
-        self.P = np.diag([1e-4, 1e-4, 1e-4, (3 * s.gyro_bias + 1e-3) ** 2])
+        self.s = np.array([0.0, 0.0, 0.0, 0.0, 1.0])
+        # Start pose known (the run starts at the origin facing +x); bias and slip are not.
+        self.P = np.diag([1e-4, 1e-4, 1e-4, (3 * s.gyro_bias + 1e-3) ** 2, 0.1**2])
         self.rejected = 0
         self.fixes = 0
         self._streak = 0
@@ -38,32 +40,40 @@ class Fusion:
     def bias(self) -> float:
         return float(self.s[3])
 
-    def _predict(self, u: float, omega: float, dt: float, imu: bool) -> None:
-        x, y, th, b = self.s
+    @property
+    def slip(self) -> float:
+        """Ground speed / wheel speed, learnt from GNSS."""
+        return float(self.s[4])
+
+    def _predict(self, u_odo: float, omega: float, dt: float, imu: bool) -> None:
+        x, y, th, b, k = self.s
+        u = k * u_odo
         rate = omega - b if imu else omega
         mid = th + rate * dt / 2
         c, s_ = math.cos(mid), math.sin(mid)
-        self.s = np.array([x + u * c * dt, y + u * s_ * dt, th + rate * dt, b])
-        F = np.eye(4)
+        self.s = np.array([x + u * c * dt, y + u * s_ * dt, th + rate * dt, b, k])
+        F = np.eye(5)
         F[0, 2] = -u * s_ * dt
         F[1, 2] = u * c * dt
+        F[0, 4] = u_odo * c * dt
+        F[1, 4] = u_odo * s_ * dt
         if imu:
             F[2, 3] = -dt
-        # Wheel slip makes odometry speed the least trusted input: a skid-steer turning
-        # slips its wheels by 10 % and more, plus 2 cm/s.
-        su = 0.10 * abs(u) + 0.02
-        Q = np.diag(
-            [
-                (su * dt) ** 2 + 1e-8,
-                (su * dt) ** 2 + 1e-8,
-                (self.gyro_var * dt if imu else (0.1 * abs(omega) + 0.02) ** 2 * dt),
-                1e-10 * dt,
-            ]
-        )
-        self.P = F @ self.P @ F.T + Q
+        # Sideslip of a turning skid-steer (~|u omega| times a slip time) and 2 cm/s, in
+        # position; the slip factor drifts with the turn and the ground while moving.
+        sv = 0.3 * abs(u * omega) + 0.02
+        moving = abs(u_odo) > 0.05
+        q = [
+            (sv * dt) ** 2 + 1e-8,
+            (sv * dt) ** 2 + 1e-8,
+            self.gyro_var * dt if imu else (0.1 * abs(omega) + 0.02) ** 2 * dt,
+            1e-10 * dt,
+            (0.2**2 * dt if moving else 0.0) + 1e-10,
+        ]
+        self.P = F @ self.P @ F.T + np.diag(q)
 
     def _gnss(self, z: tuple[float, float]) -> None:
-        H = np.zeros((2, 4))
+        H = np.zeros((2, 5))
         H[0, 0] = H[1, 1] = 1.0
         innov = np.array(z) - self.s[:2]
         S = H @ self.P @ H.T + np.eye(2) * self.gnss_var
@@ -79,7 +89,7 @@ class Fusion:
         self._streak = 0
         K = self.P @ H.T @ np.linalg.inv(S)
         self.s = self.s + K @ innov
-        self.P = (np.eye(4) - K @ H) @ self.P
+        self.P = (np.eye(5) - K @ H) @ self.P
         self.fixes += 1
 
     def update(self, snap: Snapshot, t: float, dt: float) -> Estimate:

@@ -20,6 +20,7 @@ TOPICS = {
     "/can/frames": ("roburoc.CanFrame", S.FRAME_SCHEMA),
     "/driver/devices": ("roburoc.Devices", S.DEVICES_SCHEMA),
     "/driver/estimate": ("roburoc.Estimate", S.ESTIMATE_SCHEMA),
+    "/driver/filter": ("roburoc.Filter", S.FILTER_SCHEMA),
     "/driver/reference": ("roburoc.Reference", S.REFERENCE_SCHEMA),
     "/driver/command": ("roburoc.Command", S.COMMAND_SCHEMA),
     "/driver/timing": ("roburoc.LoopTiming", S.TIMING_SCHEMA),
@@ -106,6 +107,21 @@ class DriverLog:
                 "rotation": q,
             },
             now,
+        )
+
+    def filter(self, t: float, fusion: object) -> None:
+        sx, sy, syaw = fusion.std()
+        self.log.write(
+            "/driver/filter",
+            {
+                "t": t,
+                "std_x": sx,
+                "std_y": sy,
+                "std_yaw": syaw,
+                "gyro_bias": fusion.bias,
+                "fixes": fusion.fixes,
+                "rejected": fusion.rejected,
+            },
         )
 
     def close(self) -> None:

@@ -78,6 +78,17 @@ ESTIMATE_SCHEMA = _obj(
         "bumpers": {"type": "array", "items": BOOL},
     }
 )
+FILTER_SCHEMA = _obj(
+    {
+        "t": NUM,
+        "std_x": NUM,
+        "std_y": NUM,
+        "std_yaw": NUM,
+        "gyro_bias": NUM,
+        "fixes": INT,
+        "rejected": INT,
+    }
+)
 REFERENCE_SCHEMA = _obj(
     {
         "t": NUM,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from roburoc_driver.model.params import Params, Sensors, load_params
 from roburoc_driver.protocol.nodes import NODES
 from roburoc_driver.protocol.pdo import pdo_layouts
 
@@ -30,29 +31,41 @@ class BudgetLine:
         return self.frames_per_s * self.bits_per_frame
 
 
-def traffic(
-    rate_hz: float, heartbeat_ms: int = 100, ultrasonic_hz: float = 20.0
-) -> list[BudgetLine]:
+def own_rates(sensors: Sensors) -> dict[str, float]:
+    """Sensors with a rate of their own; the driver sets their TPDO to every Nth SYNC."""
+    return {"ultrasonic": sensors.ultrasonic_rate_hz, "gnss": sensors.gnss_rate_hz}
+
+
+def every_nth_sync(own_hz: float, rate_hz: float) -> int:
+    """Transmission type (every Nth SYNC) closest to a sensor's own rate at ``rate_hz``."""
+    return min(max(1, round(rate_hz / own_hz)), 240)
+
+
+def traffic(rate_hz: float, params: Params | None = None) -> list[BudgetLine]:
     """Every periodic frame on the bus at loop rate ``rate_hz`` (SYNC, PDOs, heartbeats)."""
-    lines = [BudgetLine("SYNC", rate_hz, frame_bits_worst(0))]
+    p = params if params is not None else load_params()
+    own = own_rates(p.sensors)
+    lines = [BudgetLine("SYNC", rate_hz, frame_bits_worst(1))]  # with the SYNC counter
     for node in NODES:
         for name, layout in pdo_layouts(node.device_type, node.node_id).items():
             if layout.transmission_type == 0 or 1 <= layout.transmission_type <= 240:
-                if node.device_type == "ultrasonic" and name.startswith("tpdo"):
-                    per_s = min(rate_hz, ultrasonic_hz)  # the driver sets every Nth SYNC
+                if node.device_type in own and name.startswith("tpdo"):
+                    per_s = rate_hz / every_nth_sync(own[node.device_type], rate_hz)
                 else:
                     per_s = rate_hz / max(layout.transmission_type, 1)
             else:  # event-driven: the event timer, plus changes (rare, not budgeted)
                 per_s = 1000.0 / layout.event_timer_ms if layout.event_timer_ms else 0.0
             lines.append(BudgetLine(f"{node.name}.{name}", per_s, frame_bits_worst(layout.dlc)))
     # Heartbeats of every node and the master, one byte each.
-    beats = (len(NODES) + 1) * 1000.0 / heartbeat_ms
+    beats = (len(NODES) + 1) * 1000.0 / p.bus.heartbeat_ms
     lines.append(BudgetLine("heartbeats", beats, frame_bits_worst(1)))
     return lines
 
 
-def load_percent(rate_hz: float, bitrate: int = 1_000_000, **kw: float) -> float:
-    return 100.0 * sum(line.bits_per_s for line in traffic(rate_hz, **kw)) / bitrate
+def load_percent(rate_hz: float, params: Params | None = None) -> float:
+    """Worst-case bus load at loop rate ``rate_hz``, % of the parameter file's bitrate."""
+    p = params if params is not None else load_params()
+    return 100.0 * sum(line.bits_per_s for line in traffic(rate_hz, p)) / p.bus.bitrate
 
 
 def measured_load_percent(dlcs: list[int], seconds: float, bitrate: int = 1_000_000) -> float:
