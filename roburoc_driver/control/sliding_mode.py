@@ -54,8 +54,14 @@ class SlidingModeParams:
         for name in ("approach_distance", "yaw_kp", "yaw_kd", "q_angle", "q_rate"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{where}: {name} must be > 0")
-        for name in ("speed_gain", "switching_gain_u", "switching_gain_theta", "beta_u",
-                     "beta_theta", "integral_gain_theta"):
+        for name in (
+            "speed_gain",
+            "switching_gain_u",
+            "switching_gain_theta",
+            "beta_u",
+            "beta_theta",
+            "integral_gain_theta",
+        ):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"{where}: {name} must be >= 0")
 
@@ -98,8 +104,7 @@ def smooth_sign(eps: float, beta: float) -> float:
     return eps / den if den > 0 else 0.0
 
 
-def equal_split(force: float, moment: float, model: DynamicModel,
-                peak: float) -> tuple[float, ...]:
+def equal_split(force: float, moment: float, model: DynamicModel, peak: float) -> tuple[float, ...]:
     """Every left wheel tau_u - tau_theta/2, every right wheel tau_u + tau_theta/2.
 
     Saturation keeps the steering share: tau_theta/2 is clipped first and tau_u gets what
@@ -131,8 +136,13 @@ class SlidingModeController:
 
     mode = DriveMode.CST
 
-    def __init__(self, model: DynamicModel, gains: SlidingModeParams | None = None,
-                 allocate: Allocator | None = None, dt_nominal: float = 0.01) -> None:
+    def __init__(
+        self,
+        model: DynamicModel,
+        gains: SlidingModeParams | None = None,
+        allocate: Allocator | None = None,
+        dt_nominal: float = 0.01,
+    ) -> None:
         self.model = model
         self.gains = gains if gains is not None else SlidingModeParams()
         self.gains.validate("SlidingModeController")
@@ -143,17 +153,24 @@ class SlidingModeController:
         if g.switching_gain_theta <= bound:
             # The robustness argument (docs/sliding_mode.md) needs K_theta above the largest
             # lateral-force yaw moment, expressed in tau_theta units.
-            raise ConfigError(f"sliding_mode.switching_gain_theta = {g.switching_gain_theta:g} "
-                              f"N m must exceed the lateral-force bound {bound:.1f} N m")
+            raise ConfigError(
+                f"sliding_mode.switching_gain_theta = {g.switching_gain_theta:g} "
+                f"N m must exceed the lateral-force bound {bound:.1f} N m"
+            )
         self.P = lyapunov_matrix(g.yaw_kp, g.yaw_kd, (g.q_angle, g.q_rate))
         self._bp = (np.array([[0.0, 1.0]]) @ self.P).ravel()  # B^T P
         self._mem = _Memory()
 
     @classmethod
-    def from_params(cls, params: Params, allocate: Allocator | None = None
-                    ) -> SlidingModeController:
-        return cls(DynamicModel.from_params(params), sliding_mode_params(params), allocate,
-                   dt_nominal=1.0 / params.loop.rate_hz)
+    def from_params(
+        cls, params: Params, allocate: Allocator | None = None
+    ) -> SlidingModeController:
+        return cls(
+            DynamicModel.from_params(params),
+            sliding_mode_params(params),
+            allocate,
+            dt_nominal=1.0 / params.loop.rate_hz,
+        )
 
     def reset(self) -> None:
         self._mem = _Memory()
@@ -189,8 +206,11 @@ class SlidingModeController:
         # Longitudinal: first-order, the sliding variable is the speed error itself.
         eps_u = estimate.u - u_d
         rolling = m.rolling_resistance * math.tanh(u_d / m.slip_velocity)
-        tau_u = (m.longitudinal_mass / m.b_u) * (accel_d - g.speed_gain * eps_u) + rolling \
+        tau_u = (
+            (m.longitudinal_mass / m.b_u) * (accel_d - g.speed_gain * eps_u)
+            + rolling
             - g.switching_gain_u * smooth_sign(eps_u, g.beta_u)
+        )
 
         # Yaw: second-order error state, sliding variable B^T P e.
         theta_d, theta_rate_d = self.modified_yaw(estimate, reference)
@@ -200,8 +220,11 @@ class SlidingModeController:
         # theta~_d'' ~ kappa u_d': the arctan term's second derivative is left to the
         # switching term, as it needs d'' (a measured acceleration).
         yaw_accel_d = 0.0 if reference.done else reference.curvature * accel_d
-        tau_th = (m.yaw_mass / m.b_theta) * (yaw_accel_d - g.yaw_kp * e - g.yaw_kd * e_rate) \
-            - g.switching_gain_theta * smooth_sign(eps_th, g.beta_theta) - mem.integral
+        tau_th = (
+            (m.yaw_mass / m.b_theta) * (yaw_accel_d - g.yaw_kp * e - g.yaw_kd * e_rate)
+            - g.switching_gain_theta * smooth_sign(eps_th, g.beta_theta)
+            - mem.integral
+        )
         if g.integral_gain_theta > 0 and not reference.done:
             # Clamped to the switching gain: it only learns what the switching term covers.
             k = g.switching_gain_theta

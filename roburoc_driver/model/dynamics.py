@@ -64,8 +64,13 @@ W = slice(6, 12)
 STATE_SIZE = 12
 
 
-def initial_state(x: float = 0.0, y: float = 0.0, yaw: float = 0.0, u: float = 0.0,
-                  wheel_radius: float | None = None) -> np.ndarray:
+def initial_state(
+    x: float = 0.0,
+    y: float = 0.0,
+    yaw: float = 0.0,
+    u: float = 0.0,
+    wheel_radius: float | None = None,
+) -> np.ndarray:
     """A state at rest, or rolling straight without slip at ``u`` (needs the radius)."""
     if u != 0.0 and wheel_radius is None:
         raise ValueError("a rolling initial state needs wheel_radius")
@@ -125,8 +130,12 @@ class DynamicModel:
 
     def perturbed(self, mass_scale: float = 1.0, mu_scale: float = 1.0) -> DynamicModel:
         """The same robot heavier/lighter (mass and yaw inertia) or on other ground."""
-        return replace(self, mass=self.mass * mass_scale,
-                       yaw_inertia=self.yaw_inertia * mass_scale, mu=self.mu * mu_scale)
+        return replace(
+            self,
+            mass=self.mass * mass_scale,
+            yaw_inertia=self.yaw_inertia * mass_scale,
+            mu=self.mu * mu_scale,
+        )
 
     # --- quantities of the reduced (no-slip) model used by the controller -----------
     @property
@@ -176,8 +185,9 @@ def yaw_inertia(params: Params, arms: tuple[float, float, float]) -> float:
     return modules + wheels + links
 
 
-def contact_forces(model: DynamicModel, state: np.ndarray) -> tuple[np.ndarray, np.ndarray,
-                                                                      np.ndarray]:
+def contact_forces(
+    model: DynamicModel, state: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Longitudinal and lateral ground forces on each wheel (body frame), and the
     longitudinal force's stiffness with respect to the wheel's rim speed (for the
     semi-implicit wheel update)."""
@@ -217,8 +227,9 @@ def step(model: DynamicModel, state: np.ndarray, torques: np.ndarray, dt: float)
     # fx ~ -kx * slip_x with slip_x = u - r y_i - r_w w: advance the body, then solve the
     # wheel equation with fx taken at the new body speed and the new wheel rate.
     d_body = dt * (du - dr * model.wheel_y)
-    w_new = w + dt * (torques - rw * fx - rolling + rw * kx * d_body) / iw \
-        / (1.0 + dt * kx * rw * rw / iw)
+    w_new = w + dt * (torques - rw * fx - rolling + rw * kx * d_body) / iw / (
+        1.0 + dt * kx * rw * rw / iw
+    )
     new = state.copy()
     new[U], new[V], new[R] = u + dt * du, v + dt * dv, r + dt * dr
     new[W] = w_new
@@ -251,13 +262,21 @@ class SimResult:
 
     @property
     def finite(self) -> bool:
-        return not self.diverged and bool(np.isfinite(self.states).all()
-                                          and np.isfinite(self.torques).all())
+        return not self.diverged and bool(
+            np.isfinite(self.states).all() and np.isfinite(self.torques).all()
+        )
 
 
-def simulate(model: DynamicModel, controller: Controller, reference_fn: ReferenceFn,
-             state0: np.ndarray, duration: float, dt_control: float = 0.01,
-             dt_physics: float = 0.002, delay_ticks: int = 0) -> SimResult:
+def simulate(
+    model: DynamicModel,
+    controller: Controller,
+    reference_fn: ReferenceFn,
+    state0: np.ndarray,
+    duration: float,
+    dt_control: float = 0.01,
+    dt_physics: float = 0.002,
+    delay_ticks: int = 0,
+) -> SimResult:
     """Closed loop on the nominal model: the controller sees the true state (a perfect
     estimator), its torques pass through the drives' first-order current loop and
     saturation, and the plant integrates between control ticks (zero-order hold).
@@ -267,8 +286,9 @@ def simulate(model: DynamicModel, controller: Controller, reference_fn: Referenc
     """
     substeps = max(1, round(dt_control / dt_physics))
     h = dt_control / substeps
-    alpha = 1.0 - math.exp(-h / model.torque_time_constant) if model.torque_time_constant > 0 \
-        else 1.0
+    alpha = (
+        1.0 - math.exp(-h / model.torque_time_constant) if model.torque_time_constant > 0 else 1.0
+    )
     n = int(round(duration / dt_control))
     state = np.asarray(state0, dtype=float).copy()
     applied = np.zeros(6)
@@ -279,9 +299,16 @@ def simulate(model: DynamicModel, controller: Controller, reference_fn: Referenc
     for k in range(n):
         t = k * dt_control
         ref = reference_fn(t, state[X], state[Y], state[YAW])
-        est = Estimate(t=t, x=state[X], y=state[Y], yaw=state[YAW], u=state[U],
-                       yaw_rate=state[R], wheel_speeds=tuple(state[W]),
-                       wheel_torques=tuple(applied))
+        est = Estimate(
+            t=t,
+            x=state[X],
+            y=state[Y],
+            yaw=state[YAW],
+            u=state[U],
+            yaw_rate=state[R],
+            wheel_speeds=tuple(state[W]),
+            wheel_torques=tuple(applied),
+        )
         cmd = controller.step(est, ref)
         if cmd.mode is not DriveMode.CST:
             raise ConfigError(f"nominal simulator drives torques, got a {cmd.mode.name} command")
@@ -303,8 +330,15 @@ def simulate(model: DynamicModel, controller: Controller, reference_fn: Referenc
             diverged = True
             break
     info = {k: np.asarray(v) for k, v in infos.items()}
-    return SimResult(np.asarray(ts), np.asarray(states), np.asarray(lat), np.asarray(spd),
-                     np.asarray(cmds), info, diverged)
+    return SimResult(
+        np.asarray(ts),
+        np.asarray(states),
+        np.asarray(lat),
+        np.asarray(spd),
+        np.asarray(cmds),
+        info,
+        diverged,
+    )
 
 
 def total_variation(signal: Any) -> float:
