@@ -148,3 +148,17 @@ def test_bad_options_exit_2_with_one_line_and_no_run_dir(tmp_path):
             out.stderr
         )
         assert not (tmp_path / "run").exists()
+
+
+def test_lockstep_runs_are_deterministic(bus_spec, start_emulator, tmp_path):
+    """Same parameters, same bus traffic, same physics: identical ground truth."""
+    finals = []
+    for run in ("a", "b"):
+        emu = start_emulator(bus_spec, "--clock", "lockstep", log=f"{run}.mcap")
+        cfg = RunConfig(parse_path("sine:amplitude=0.5,wavelength=6,length=4"),
+                        controller="sliding-mode", speed=1.0, duration=20, clock="lockstep")
+        result = run_driver(load_params(), bus_spec, cfg, None, progress=lambda m: None)
+        emu.stop()
+        truth = load_truth(tmp_path / f"{run}.mcap")
+        finals.append((result.ticks, truth.x[-1], truth.y[-1], truth.yaw[-1], len(truth.t)))
+    assert finals[0] == finals[1]
