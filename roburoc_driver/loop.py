@@ -29,7 +29,8 @@ from roburoc_driver.estimation.fusion import Fusion
 from roburoc_driver.logs.driver_log import DriverLog
 from roburoc_driver.model.params import Params
 from roburoc_driver.network import EMCY_TEXT, Master, describe
-from roburoc_driver.planning.paths import Path, Planner, SpeedProfile
+from roburoc_driver.planning.paths import Path
+from roburoc_driver.planning.planner import Planner, SpeedProfile
 from roburoc_driver.protocol.budget import every_nth_sync, measured_load_percent, own_rates
 from roburoc_driver.protocol.cia402 import State402
 from roburoc_driver.protocol.nodes import (
@@ -112,7 +113,15 @@ class Loop:
         self.controller = make_controller(cfg.controller, params, cfg.path)
         if hasattr(self.controller, "dt"):
             self.controller.dt = self.T
-        self.planner = Planner(cfg.path, SpeedProfile(cfg.speed, params.kinematic.accel))
+        self.planner = Planner(
+            cfg.path,
+            SpeedProfile(
+                cfg.speed,
+                params.kinematic.accel,
+                params.kinematic.lateral_accel,
+                params.kinematic.stop_distance,
+            ),
+        )
         self.odometry = Fusion(params)
         self.result = RunResult()
         self._emcy: list[tuple[int, int]] = []
@@ -227,7 +236,16 @@ class Loop:
                     ]
                     raise NetworkError("drives did not reach OPERATION ENABLED: " + "; ".join(bad))
             elif phase == "run":
-                ref = self.planner.reference(est.x, est.y, t)
+                was_held = self.planner.obstacle
+                ref = self.planner.reference(est.x, est.y, t, est.ranges[0])
+                if self.planner.obstacle != was_held:
+                    text = (
+                        f"obstacle {est.ranges[0]:.2f} m ahead: holding"
+                        if self.planner.obstacle
+                        else "obstacle cleared: moving on"
+                    )
+                    self._event(t, "obstacle", text)
+                    self.progress(text)
                 cmd = self.controller.step(est, ref)
                 if not all(math.isfinite(w) for w in (*cmd.wheels, cmd.pump_target)):
                     text = f"controller {cfg.controller} produced a non-finite command {cmd.wheels}"

@@ -121,6 +121,8 @@ class Kinematic:
     lookahead: float
     lookahead_gain: float
     accel: float
+    lateral_accel: float
+    stop_distance: float
     yaw_rate_max: float
     skid_factor: float
     heading_gain: float

@@ -1,6 +1,8 @@
-"""Paths: ``line:length=L``, ``circle:radius=R``, ``sine:amplitude=A,wavelength=L,length=D``
-or a CSV file of ``x,y`` metres, resampled to a fine polyline with arc length, heading and
-curvature; a speed profile; and the projection of a pose onto the path (the reference).
+"""Paths: ``line:length=L``, ``circle:radius=R``, ``sine:amplitude=A,wavelength=L,length=D``,
+``figure8:radius=R``, ``lane-change:offset=W,length=L,transition=T`` or a CSV file of
+``x,y`` waypoints.  Waypoints are smoothed by a cubic spline (continuous curvature); every
+path is resampled to a fine polyline with arc length, heading and curvature, and a pose is
+projected onto it.  Every path starts at the origin heading +x, where the robot starts.
 """
 
 from __future__ import annotations
@@ -12,13 +14,14 @@ from pathlib import Path as FsPath
 
 import numpy as np
 
-from roburoc_driver.control.types import Reference
 from roburoc_driver.errors import ConfigError
 
 PATH_KINDS = {
     "line": {"length": 5.0},
     "circle": {"radius": 3.0},
     "sine": {"amplitude": 1.0, "wavelength": 10.0, "length": 12.0},
+    "figure8": {"radius": 4.0},
+    "lane-change": {"offset": 3.5, "length": 20.0, "transition": 8.0},
 }
 STEP = 0.02  # m between resampled points
 
@@ -127,6 +130,27 @@ def parse_path(spec: str) -> Path:
                 raise ConfigError(f"bad path {spec!r}: |radius| must be in [0.5, 500] m")
             a = np.linspace(0.0, 2 * math.pi, max(int(abs(r) * 2 * math.pi / STEP), 64))
             return _from_xy(spec, np.column_stack([r * np.sin(a), r * (1 - np.cos(a))]))
+        if kind == "figure8":
+            r = v["radius"]
+            if not 1.0 <= r <= 500:
+                raise ConfigError(f"bad path {spec!r}: radius must be in [1, 500] m")
+            t = np.linspace(0.0, 2 * math.pi, max(int(8 * r / STEP), 200))
+            # Lemniscate of Gerono, rotated so that it leaves the origin along +x.
+            x, y = r * np.sin(t), r * np.sin(t) * np.cos(t)
+            c = math.cos(-math.pi / 4)
+            return _from_xy(spec, np.column_stack([c * x + c * y, c * y - c * x]))
+        if kind == "lane-change":
+            w, length, tr = v["offset"], v["length"], v["transition"]
+            if not (abs(w) <= 50 and tr >= 1.0 and length >= tr + 0.2):
+                raise ConfigError(
+                    f"bad path {spec!r}: need transition >= 1 m and length > transition"
+                )
+            x = np.linspace(0.0, length, max(int(length / STEP), 50))
+            x0 = (length - tr) / 2
+            tau = np.clip((x - x0) / tr, 0.0, 1.0)
+            # Quintic smooth step: continuous curvature at both ends of the manoeuvre.
+            y = w * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+            return _from_xy(spec, np.column_stack([x, y]))
         if not (
             0.2 <= v["wavelength"] <= 1000
             and 0.1 <= v["length"] <= 1000
@@ -167,47 +191,18 @@ def _from_csv(p: FsPath) -> Path:
         rows.append((x, y))
     if len(rows) < 2:
         raise ConfigError(f"{p}: a path needs at least two x,y rows")
-    return _from_xy(str(p), np.array(rows, dtype=float))
+    return _from_xy(str(p), _smooth(np.array(rows, dtype=float)))
 
 
-@dataclass(frozen=True)
-class SpeedProfile:
-    cruise: float
-    accel: float
-    lateral_accel: float = 1.0  # m/s^2
+def _smooth(pts: np.ndarray) -> np.ndarray:
+    """Waypoints -> a cubic interpolating spline (C2: continuous curvature), densely sampled."""
+    from scipy.interpolate import CubicSpline
 
-    def at(self, path: Path, s: float, curvature: float) -> float:
-        remaining = max(path.length - s, 0.0)
-        v = min(self.cruise, math.sqrt(2 * self.accel * remaining))
-        if abs(curvature) > 1e-6:
-            v = min(v, math.sqrt(self.lateral_accel / abs(curvature)))
-        if remaining > 0.01:
-            v = max(v, min(0.05, self.cruise))  # creep the last centimetres
-        return v
-
-
-class Planner:
-    """Turns the estimate into the reference the controllers follow."""
-
-    def __init__(self, path: Path, profile: SpeedProfile, goal_tolerance: float = 0.02) -> None:
-        self.path = path
-        self.profile = profile
-        self.goal_tolerance = goal_tolerance
-        self.s = 0.0
-        self._speed = 0.0
-        self._t: float | None = None
-
-    def reference(self, x: float, y: float, t: float | None = None) -> Reference:
-        """The reference at the estimated position; with ``t`` the speed also ramps up from
-        standstill at the profile's acceleration (a step would spin the wheels)."""
-        s, lat = self.path.project(x, y, self.s)
-        self.s = max(self.s, s) if s < self.path.length else s
-        px, py, heading, curvature = self.path.point(self.s)
-        self.s = float(self.s)
-        done = bool(self.s >= self.path.length - self.goal_tolerance)
-        speed = 0.0 if done else self.profile.at(self.path, self.s, curvature)
-        if t is not None:
-            dt = 0.0 if self._t is None else max(t - self._t, 0.0)
-            speed = min(speed, self._speed + self.profile.accel * dt)
-            self._t, self._speed = t, speed
-        return Reference(self.s, px, py, heading, curvature, speed, lat, done)
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    keep = np.concatenate([[True], seg > 1e-9])
+    pts = pts[keep]
+    if len(pts) < 3:
+        return pts
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    spline = CubicSpline(s, pts, axis=0, bc_type="natural")
+    return spline(np.linspace(0.0, s[-1], max(int(s[-1] / STEP), 50)))

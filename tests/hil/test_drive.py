@@ -155,10 +155,33 @@ def test_lockstep_runs_are_deterministic(bus_spec, start_emulator, tmp_path):
     finals = []
     for run in ("a", "b"):
         emu = start_emulator(bus_spec, "--clock", "lockstep", log=f"{run}.mcap")
-        cfg = RunConfig(parse_path("sine:amplitude=0.5,wavelength=6,length=4"),
-                        controller="sliding-mode", speed=1.0, duration=20, clock="lockstep")
+        cfg = RunConfig(
+            parse_path("sine:amplitude=0.5,wavelength=6,length=4"),
+            controller="sliding-mode",
+            speed=1.0,
+            duration=20,
+            clock="lockstep",
+        )
         result = run_driver(load_params(), bus_spec, cfg, None, progress=lambda m: None)
         emu.stop()
         truth = load_truth(tmp_path / f"{run}.mcap")
         finals.append((result.ticks, truth.x[-1], truth.y[-1], truth.yaw[-1], len(truth.t)))
     assert finals[0] == finals[1]
+
+
+def test_ultrasonic_ranger_stops_the_robot_before_a_wall(bus_spec, start_emulator, tmp_path):
+    # A 0.45 m step is a wall for RobuROC6: above its bumper, far above what it can climb.
+    emu = start_emulator(bus_spec, "--clock", "lockstep", "--scene", "step:height=0.45,x=4")
+    cfg = RunConfig(parse_path("line:length=8"), speed=1.0, duration=12, clock="lockstep")
+    result = run_driver(load_params(), bus_spec, cfg, None, progress=lambda m: None)
+    emu.stop()
+    assert not result.safe_stops, result.safe_stops  # the bumper never touched
+    assert any(e["kind"] == "obstacle" and "holding" in e["text"] for e in result.events)
+    truth = load_truth(tmp_path / "emulator.mcap")
+    p = load_params()
+    g = p.geometry
+    face = g.axle_spacing / 2 + g.module_length / 2  # ranger on the front module's face
+    gap = 4.0 - (truth.x[-1] + face)
+    # Held about stop_distance short of the wall (odometry and ranger noise aside).
+    assert p.kinematic.stop_distance - 0.25 < gap < p.kinematic.stop_distance + 0.25
+    assert abs(truth.u[-1]) < 0.02

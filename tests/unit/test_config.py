@@ -2,13 +2,15 @@
 
 import math
 
+import numpy as np
 import pytest
 
 from roburoc_driver.bus import default_bus_spec, parse_bus_spec
 from roburoc_driver.errors import ConfigError
 from roburoc_driver.model.params import default_params_path, load_params
 from roburoc_driver.model.terrain import parse_scene
-from roburoc_driver.planning.paths import Planner, SpeedProfile, parse_path
+from roburoc_driver.planning.paths import parse_path
+from roburoc_driver.planning.planner import Planner, SpeedProfile
 
 
 def test_shipped_params_every_number_has_a_source_comment():
@@ -82,7 +84,13 @@ def test_paths_geometry():
 def test_csv_path(tmp_path):
     f = tmp_path / "p.csv"
     f.write_text("x,y\n0,0\n1,0\n2,1\n")
-    assert parse_path(str(f)).length == pytest.approx(1 + math.sqrt(2), rel=1e-3)
+    p = parse_path(str(f))
+    # A spline through the waypoints: a little longer than the polyline, through each point.
+    assert 1 + math.sqrt(2) < p.length < 1 + math.sqrt(2) + 0.1
+    for wx, wy in ((0, 0), (1, 0), (2, 1)):
+        assert abs(p.project(wx, wy, wx)[1]) < 0.01
+    # Continuous curvature: no jump between neighbouring samples (a polyline has one at 1,0).
+    assert abs(np.diff(p.curvature)).max() < 0.05
     f.write_text("0,0\n1,zero\n")
     with pytest.raises(ConfigError, match=r"p.csv:2: expected two numbers"):
         parse_path(str(f))
@@ -118,3 +126,30 @@ def test_bus_specs(monkeypatch):
     monkeypatch.setenv("HOME", "/nonexistent")
     spec = default_bus_spec()
     assert spec.interface in ("socketcan", "remote")
+
+
+def test_figure8_and_lane_change_leave_the_origin_along_x():
+    for spec in ("figure8:radius=4", "lane-change:offset=3,length=20,transition=8"):
+        p = parse_path(spec)
+        assert tuple(p.xy[0]) == pytest.approx((0.0, 0.0), abs=1e-9)
+        assert p.heading[0] == pytest.approx(0.0, abs=0.02)
+    lc = parse_path("lane-change:offset=3,length=20,transition=8")
+    assert lc.xy[-1][1] == pytest.approx(3.0)
+    assert abs(lc.curvature).max() < 0.5
+
+
+def test_speed_profile_brakes_ahead_of_curves_and_obstacles():
+    prof = SpeedProfile(cruise=3.0, accel=0.8, lateral_accel=1.0, stop_distance=0.6)
+    path = parse_path("lane-change:offset=3,length=30,transition=6")
+    table = prof.table(path)
+    kappa = np.abs(path.curvature)
+    assert np.all(table**2 * kappa <= 1.0 + 1e-6)  # lateral acceleration bound
+    assert table[-1] == 0.0
+    # Decelerations never exceed the profile's braking.
+    dv2 = np.diff(table**2) / np.diff(path.s)
+    assert dv2.min() >= -2 * 0.8 - 1e-6
+    assert prof.obstacle_limit(math.inf) == math.inf
+    assert prof.obstacle_limit(0.5) == 0.0
+    assert prof.obstacle_limit(2.6) == pytest.approx(math.sqrt(2 * 0.8 * 2.0))
+    planner = Planner(parse_path("line:length=10"), prof)
+    assert planner.reference(0.0, 0.0, front_range=0.55).speed == 0.0 and planner.obstacle

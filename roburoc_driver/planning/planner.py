@@ -1,0 +1,80 @@
+"""The planner: a speed profile along the path (cruise, bounded by lateral acceleration,
+braking ahead of curves and the end, ramping up from standstill) and the ultrasonic
+rangers, which slow the robot and stop it before an obstacle; its output is the
+reference the controllers follow."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from roburoc_driver.control.types import Reference
+from roburoc_driver.planning.paths import Path
+
+
+@dataclass(frozen=True)
+class SpeedProfile:
+    cruise: float
+    accel: float
+    lateral_accel: float = 1.0  # m/s^2
+    stop_distance: float = 0.6  # m, from the ultrasonic ranger to an obstacle, standing
+    creep: float = 0.05  # m/s, the last centimetres to the goal
+
+    def table(self, path: Path) -> np.ndarray:
+        """Largest speed at each path point: cruise, lateral acceleration, then a backward
+        pass so that every curve and the end are reached braking at ``accel``."""
+        kappa = np.abs(path.curvature)
+        v = np.minimum(self.cruise, np.sqrt(self.lateral_accel / np.maximum(kappa, 1e-9)))
+        v[-1] = 0.0
+        ds = np.diff(path.s)
+        for i in range(len(v) - 2, -1, -1):
+            v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + 2 * self.accel * ds[i]))
+        return v
+
+    def obstacle_limit(self, range_m: float) -> float:
+        """Speed from which the robot still stops ``stop_distance`` before an echo."""
+        if not math.isfinite(range_m):
+            return math.inf
+        return math.sqrt(2 * self.accel * max(range_m - self.stop_distance, 0.0))
+
+
+class Planner:
+    """Turns the estimate into the reference the controllers follow."""
+
+    def __init__(self, path: Path, profile: SpeedProfile, goal_tolerance: float = 0.02) -> None:
+        self.path = path
+        self.profile = profile
+        self.goal_tolerance = goal_tolerance
+        self.s = 0.0
+        self._speed = 0.0
+        self._t: float | None = None
+        self._table = profile.table(path)
+        self.obstacle = False  # the front ranger is holding the robot
+
+    def speed_at(self, s: float) -> float:
+        remaining = self.path.length - s
+        v = float(np.interp(s, self.path.s, self._table))
+        if remaining > self.goal_tolerance:
+            v = max(v, min(self.profile.creep, self.profile.cruise))
+        return v
+
+    def reference(
+        self, x: float, y: float, t: float | None = None, front_range: float = math.inf
+    ) -> Reference:
+        """The reference at the estimated position.  With ``t`` the speed ramps up from
+        standstill at the profile's acceleration (a step would spin the wheels)."""
+        s, lat = self.path.project(x, y, self.s)
+        self.s = float(max(self.s, s) if s < self.path.length else s)
+        px, py, heading, curvature = self.path.point(self.s)
+        done = bool(self.s >= self.path.length - self.goal_tolerance)
+        speed = 0.0 if done else self.speed_at(self.s)
+        limit = self.profile.obstacle_limit(front_range)
+        self.obstacle = limit < self.profile.creep
+        speed = 0.0 if self.obstacle else min(speed, limit)
+        if t is not None:
+            dt = 0.0 if self._t is None else max(t - self._t, 0.0)
+            speed = min(speed, self._speed + self.profile.accel * dt)
+            self._t, self._speed = t, speed
+        return Reference(self.s, px, py, heading, curvature, speed, lat, done)
