@@ -90,3 +90,32 @@ def loop(seconds: float, params_file: str | None, as_json: bool, out: str | None
             f"{r['skipped_deadlines']:>7} "
             f"{r['bus_load_percent']:>6.1f} {r['real_time_factor']:>6.2f}"
         )
+
+
+@bench.command("forces")
+@click.option(
+    "--problems",
+    type=int,
+    default=1000,
+    show_default=True,
+    help="Problems from quasi-static step crossings.",
+)
+@click.option("--seed", type=int, default=0, show_default=True)
+@params_option
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@handle_errors
+def forces(problems: int, seed: int, params_file: str | None, as_json: bool) -> None:
+    """Median and p99 solve time of the fast and the reference (cvxpy + Clarabel) contact-force
+    solvers on the same problems, the speed-up, and their largest disagreement."""
+    from roburoc_driver.bench.forces import run_forces_bench
+    from roburoc_driver.errors import ConfigError
+    from roburoc_driver.model.params import load_params
+
+    if not 10 <= problems <= 100_000:
+        raise ConfigError("--problems must be in [10, 100000]")
+    result = run_forces_bench(problems, seed, load_params(params_file)) | {"machine": machine()}
+    if as_json:
+        print_json(result)
+        return
+    for key, value in result.items():
+        click.echo(f"{key:>24}: {value:.4g}" if isinstance(value, float) else f"{key:>24}: {value}")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import click
 
+from cli.analyze import analyze
 from cli.bench import bench
 from cli.drive import drive
 from cli.emulate import emulate
@@ -25,6 +26,7 @@ cli.add_command(drive)
 cli.add_command(nodes)
 cli.add_command(sim)
 cli.add_command(bench)
+cli.add_command(analyze)
 
 
 def main() -> None:

@@ -20,6 +20,7 @@ class Truth:
     yaw: np.ndarray
     u: np.ndarray
     wheel_speeds: np.ndarray  # (n, 6)
+    wheel_torques: np.ndarray  # (n, 6) applied motor torque, N m
     log_time_ns: np.ndarray
     normal: np.ndarray  # (n, 6)
     tangential: np.ndarray  # (n, 6)
@@ -40,6 +41,7 @@ def load_truth(path: str | FsPath) -> Truth:
         yaw=col("yaw"),
         u=col("u"),
         wheel_speeds=np.array([m["wheel_speeds"] for _, m in rows], dtype=float).reshape(-1, 6),
+        wheel_torques=np.array([m["wheel_torques"] for _, m in rows], dtype=float).reshape(-1, 6),
         log_time_ns=np.array([lt for lt, _ in rows], dtype=np.int64),
         normal=np.array([[c["normal_N"] for c in m["contacts"]] for _, m in rows]).reshape(-1, 6),
         tangential=np.array([[c["tangential_N"] for c in m["contacts"]] for _, m in rows]).reshape(
@@ -50,23 +52,42 @@ def load_truth(path: str | FsPath) -> Truth:
 
 
 def tracking_metrics(truth: Truth, path: Path) -> dict[str, float]:
-    """Lateral error of the true trajectory against the path while the robot moved."""
+    """Path-tracking quality of the true trajectory, over the samples where the robot moved
+    (standing still at the start or the end would dilute the errors)."""
+    nan = math.nan
+    out = {
+        "distance_m": 0.0,
+        "final_x_m": nan,
+        "final_y_m": nan,
+        "lateral_error_rms_m": nan,
+        "lateral_error_max_m": nan,
+        "heading_error_rms_rad": nan,
+        "torque_total_variation": nan,
+        "goal_distance_m": nan,
+    }
     if len(truth.t) == 0:
-        return {"distance_m": 0.0, "lateral_error_rms_m": math.nan, "lateral_error_max_m": math.nan}
+        return out
     # Truth starts at the emulator's origin, the path too: both in the same world frame.
-    steps = np.hypot(np.diff(truth.x), np.diff(truth.y))
-    distance = float(steps.sum())
-    lat = []
+    out["distance_m"] = float(np.hypot(np.diff(truth.x), np.diff(truth.y)).sum())
+    out["final_x_m"], out["final_y_m"] = float(truth.x[-1]), float(truth.y[-1])
+    ex, ey = path.xy[-1]
+    out["goal_distance_m"] = float(math.hypot(truth.x[-1] - ex, truth.y[-1] - ey))
+    lat, head = [], []
     s = 0.0
-    for x, y in zip(truth.x, truth.y, strict=True):
+    for x, y, yaw, u in zip(truth.x, truth.y, truth.yaw, truth.u, strict=True):
         s, e = path.project(float(x), float(y), s)
         s = min(max(s, 0.0), path.length)
-        lat.append(e)
-    lat_a = np.abs(np.array(lat))
-    return {
-        "distance_m": distance,
-        "final_x_m": float(truth.x[-1]),
-        "final_y_m": float(truth.y[-1]),
-        "lateral_error_rms_m": float(np.sqrt(np.mean(lat_a**2))),
-        "lateral_error_max_m": float(lat_a.max()),
-    }
+        if abs(u) > 0.05:
+            lat.append(e)
+            d = yaw - path.point(s)[2]
+            head.append(math.atan2(math.sin(d), math.cos(d)))
+    if lat:
+        lat_a = np.abs(np.array(lat))
+        out["lateral_error_rms_m"] = float(np.sqrt(np.mean(lat_a**2)))
+        out["lateral_error_max_m"] = float(lat_a.max())
+        out["heading_error_rms_rad"] = float(np.sqrt(np.mean(np.square(head))))
+    if len(truth.t) > 1:
+        # Chattering: total variation of the applied wheel torques per second, per wheel.
+        tv = np.abs(np.diff(truth.wheel_torques, axis=0)).sum()
+        out["torque_total_variation"] = float(tv / 6 / (truth.t[-1] - truth.t[0]))
+    return out

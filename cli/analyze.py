@@ -1,0 +1,195 @@
+"""`roburoc analyze`: experiments over emulator runs, judged by ground truth."""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path as FsPath
+
+import click
+
+from cli.common import handle_errors, params_option, print_json
+
+
+@click.group()
+def analyze() -> None:
+    """Experiments: `tracking` (controllers against speeds), `traction` (ellipses over a
+    step)."""
+
+
+def parse_list(text: str, what: str) -> list[float]:
+    """``0.3,0.5,0.8`` or ``START:STOP:STEP`` (inclusive)."""
+    from roburoc_driver.errors import ConfigError
+
+    try:
+        if ":" in text:
+            a, b, c = (float(x) for x in text.split(":"))
+            if c <= 0 or b < a:
+                raise ValueError
+            n = int(round((b - a) / c)) + 1
+            return [round(a + i * c, 10) for i in range(n)]
+        values = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError(f"bad {what} {text!r}: expected A,B,C or START:STOP:STEP") from None
+    if not values:
+        raise ConfigError(f"bad {what} {text!r}: empty")
+    return values
+
+
+def _tracking_run(
+    params_file: str | None, scene: str, path_spec: str, controller: str, speed: float, run_dir: str
+) -> dict:
+    """One lockstep run in a worker process (its own emulator child)."""
+    from cli.simrun import SimSetup, choose_bus, simulate
+    from roburoc_driver.loop import RunConfig
+    from roburoc_driver.model.params import load_params
+    from roburoc_driver.planning.paths import parse_path
+
+    params = load_params(params_file)
+    path = parse_path(path_spec)
+    duration = 3.0 * path.length / speed + 10.0
+    cfg = RunConfig(path, controller, speed, duration, params.loop.rate_hz, "lockstep")
+    d = FsPath(run_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    setup = SimSetup(params, params_file, scene, cfg, choose_bus(None), d)
+    result, s = simulate(setup, progress=lambda m: None)
+    completed = bool(result.completed and not result.safe_stops and s["goal_distance_m"] < 0.5)
+    return {
+        "controller": controller,
+        "speed": speed,
+        "lateral_error_rms_m": s["lateral_error_rms_m"],
+        "lateral_error_max_m": s["lateral_error_max_m"],
+        "heading_error_rms_rad": s["heading_error_rms_rad"],
+        "torque_total_variation": s["torque_total_variation"],
+        "completed": completed,
+        "safe_stops": s["safe_stop_reasons"],
+        "run_dir": str(d),
+    }
+
+
+@analyze.command("tracking")
+@click.option("--scene", required=True, metavar="SPEC", help="Scene (see `roburoc sim --help`).")
+@click.option("--path", "path_spec", required=True, metavar="SPEC", help="Path to follow.")
+@click.option(
+    "--speed", "speeds", required=True, metavar="LIST", help="Cruise speeds, m/s: 2,3,4 or 2:4:1."
+)
+@click.option(
+    "--controllers",
+    default="sliding-mode,kinematic",
+    show_default=True,
+    help="Comma-separated controllers.",
+)
+@params_option
+@click.option("--jobs", type=int, default=None, help="Parallel runs (default: CPU cores).")
+@click.option("--json", "as_json", is_flag=True, help="A JSON list of rows.")
+@click.option(
+    "--out",
+    metavar="DIR",
+    default=None,
+    help="Runs and tracking.png here (default runs/tracking-<timestamp>).",
+)
+@handle_errors
+def tracking(
+    scene: str,
+    path_spec: str,
+    speeds: str,
+    controllers: str,
+    params_file: str | None,
+    jobs: int | None,
+    as_json: bool,
+    out: str | None,
+) -> None:
+    """Each controller at each speed in lockstep on the same scene and path; lateral and
+    heading error, torque total variation (chattering) and completion from ground truth; a
+    PNG overlays the true paths."""
+    import datetime as dt
+
+    from roburoc_driver.control.registry import controller_names
+    from roburoc_driver.errors import ConfigError
+    from roburoc_driver.model.params import load_params
+    from roburoc_driver.model.terrain import parse_scene
+    from roburoc_driver.planning.paths import parse_path
+
+    params = load_params(params_file)
+    parse_scene(scene, params.physics.ground_mu)
+    path = parse_path(path_spec)
+    speed_list = parse_list(speeds, "--speed")
+    vmax = params.drive.max_speed * params.geometry.wheel_radius
+    if any(not 0 < v <= vmax for v in speed_list):
+        raise ConfigError(f"--speed values must be in (0, {vmax:.2f}] m/s")
+    names = [c.strip() for c in controllers.split(",") if c.strip()]
+    for c in names:
+        if c not in controller_names():
+            raise ConfigError(
+                f"unknown controller {c!r}: choose from {', '.join(controller_names())}"
+            )
+    n_jobs = jobs or os.cpu_count() or 1
+    if n_jobs < 1:
+        raise ConfigError("--jobs must be >= 1")
+    base = FsPath(out) if out else FsPath("runs") / f"tracking-{dt.datetime.now():%Y%m%d-%H%M%S}"
+    if base.exists() and any(base.iterdir()):
+        raise ConfigError(f"--out {base} exists and is not empty")
+    base.mkdir(parents=True, exist_ok=True)
+    tasks = [(c, v) for c in names for v in speed_list]
+    rows = []
+    with ProcessPoolExecutor(max_workers=n_jobs) as pool:
+        futures = {
+            pool.submit(
+                _tracking_run, params_file, scene, path_spec, c, v, str(base / f"{c}-{v:g}")
+            ): (c, v)
+            for c, v in tasks
+        }
+        with click.progressbar(
+            length=len(futures), label="runs", file=click.get_text_stream("stderr")
+        ) as bar:
+            for fut in as_completed(futures):
+                rows.append(fut.result())
+                bar.update(1)
+    rows.sort(key=lambda r: (names.index(r["controller"]), r["speed"]))
+    _plot(rows, path, base / "tracking.png", scene)
+    if as_json:
+        print_json(rows)
+        return
+    click.echo(
+        f"{'controller':<14} {'speed':>5} {'lat rms m':>9} {'lat max m':>9} "
+        f"{'head rms':>8} {'torque TV':>9} completed"
+    )
+    for r in rows:
+        click.echo(
+            f"{r['controller']:<14} {r['speed']:>5g} {r['lateral_error_rms_m']:>9.3f} "
+            f"{r['lateral_error_max_m']:>9.3f} {r['heading_error_rms_rad']:>8.3f} "
+            f"{r['torque_total_variation']:>9.1f} {r['completed']}"
+        )
+    click.echo(f"runs and tracking.png in {base}")
+
+
+def _plot(rows: list[dict], path: object, out: FsPath, scene: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from roburoc_driver.analysis.truth import load_truth
+
+    fig, ax = plt.subplots(figsize=(10, 5))
+    ax.plot(path.xy[:, 0], path.xy[:, 1], "k--", lw=1.5, label="path")
+    for r in rows:
+        tr = load_truth(FsPath(r["run_dir"]) / "emulator.mcap")
+        ax.plot(tr.x, tr.y, lw=1, label=f"{r['controller']} {r['speed']:g} m/s")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"true paths on {scene}")
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
+def _register() -> None:
+    from cli.analyze_traction import traction
+
+    analyze.add_command(traction)
+
+
+_register()
