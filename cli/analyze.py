@@ -43,12 +43,14 @@ def _tracking_run(
     from cli.simrun import SimSetup, choose_bus, simulate
     from roburoc_driver.loop import RunConfig
     from roburoc_driver.model.params import load_params
+    from roburoc_driver.model.terrain import parse_scene
     from roburoc_driver.planning.paths import parse_path
 
     params = load_params(params_file)
     path = parse_path(path_spec)
     duration = 3.0 * path.length / speed + 10.0
-    cfg = RunConfig(path, controller, speed, duration, params.loop.rate_hz, "lockstep")
+    terrain = parse_scene(scene, params.physics.ground_mu)
+    cfg = RunConfig(path, controller, speed, duration, params.loop.rate_hz, "lockstep", terrain)
     d = FsPath(run_dir)
     d.mkdir(parents=True, exist_ok=True)
     setup = SimSetup(params, params_file, scene, cfg, choose_bus(None), d)

@@ -53,8 +53,8 @@ def drive(
     from roburoc_driver.planning.paths import parse_path
 
     params = load_params(params_file)
-    parse_scene(scene, params.physics.ground_mu)  # the driver's terrain map; validated here
-    cfg = RunConfig(parse_path(path_spec), controller, speed, duration, rate, clock)
+    terrain = parse_scene(scene, params.physics.ground_mu)  # the driver's terrain map
+    cfg = RunConfig(parse_path(path_spec), controller, speed, duration, rate, clock, terrain)
     spec = resolve_bus_spec(bus)
     progress = (lambda m: click.echo(m, err=True)) if as_json else click.echo
     result = run_driver(params, spec, cfg, log_path, progress)

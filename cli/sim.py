@@ -73,7 +73,7 @@ def sim(
 
     # Validate everything before anything is created on disk.
     params = load_params(params_file)
-    parse_scene(scene, params.physics.ground_mu)
+    terrain = parse_scene(scene, params.physics.ground_mu)
     path = parse_path(path_spec)
     if controller not in controller_names():
         raise ConfigError(
@@ -89,7 +89,7 @@ def sim(
     if not duration > 0:
         raise ConfigError("--duration must be > 0 s")
     spec = choose_bus(bus)
-    cfg = RunConfig(path, controller, speed, duration, rate, clock)
+    cfg = RunConfig(path, controller, speed, duration, rate, clock, terrain)
     run_dir = make_run_dir(out)
     progress = (lambda m: click.echo(m, err=True)) if as_json else click.echo
     setup = SimSetup(params, params_file, scene, cfg, spec, run_dir)

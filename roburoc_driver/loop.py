@@ -28,6 +28,7 @@ from roburoc_driver.errors import ConfigError, NetworkError
 from roburoc_driver.estimation.fusion import Fusion
 from roburoc_driver.logs.driver_log import DriverLog
 from roburoc_driver.model.params import Params
+from roburoc_driver.model.terrain import Scene
 from roburoc_driver.network import EMCY_TEXT, Master, describe
 from roburoc_driver.planning.paths import Path
 from roburoc_driver.planning.planner import Planner, SpeedProfile
@@ -53,6 +54,7 @@ class RunConfig:
     duration: float = 60.0  # s of loop time at most
     rate_hz: float = 100.0
     clock: str = "realtime"  # what the emulator runs: decides how the loop waits
+    scene: Scene | None = None  # the terrain map, for controllers that need the ground
 
 
 @dataclass
@@ -110,7 +112,7 @@ class Loop:
         self.p, self.master, self.devices, self.cfg, self.log = params, master, devices, cfg, log
         self.progress = progress
         self.T = 1.0 / cfg.rate_hz
-        self.controller = make_controller(cfg.controller, params, cfg.path)
+        self.controller = make_controller(cfg.controller, params, cfg.path, cfg.scene)
         if hasattr(self.controller, "dt"):
             self.controller.dt = self.T
         self.planner = Planner(

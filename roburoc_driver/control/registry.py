@@ -7,6 +7,7 @@ from typing import Protocol
 from roburoc_driver.control.types import Command, DriveMode, Estimate, Reference
 from roburoc_driver.errors import ConfigError
 from roburoc_driver.model.params import Params
+from roburoc_driver.model.terrain import Scene
 from roburoc_driver.planning.paths import Path
 
 
@@ -20,7 +21,10 @@ def controller_names() -> tuple[str, ...]:
     return ("kinematic", "sliding-mode")
 
 
-def make_controller(name: str, params: Params, path: Path) -> Controller:
+def make_controller(
+    name: str, params: Params, path: Path, scene: Scene | None = None
+) -> Controller:
+    """``scene`` is the driver's terrain map (the same scene the emulator was given)."""
     if name == "kinematic":
         from roburoc_driver.control.kinematic import KinematicController
 
