@@ -18,7 +18,7 @@ class Controller(Protocol):
 
 
 def controller_names() -> tuple[str, ...]:
-    return ("kinematic", "sliding-mode")
+    return ("kinematic", "sliding-mode", "sliding-mode-optimal")
 
 
 def make_controller(
@@ -33,4 +33,10 @@ def make_controller(
         from roburoc_driver.control.sliding_mode import SlidingModeController
 
         return SlidingModeController.from_params(params)
+    if name == "sliding-mode-optimal":
+        # Sliding mode with the net force and yaw moment allocated by traction (issue 4).
+        from roburoc_driver.control.allocation import TractionAllocator
+        from roburoc_driver.control.sliding_mode import SlidingModeController
+
+        return SlidingModeController.from_params(params, allocate=TractionAllocator(params))
     raise ConfigError(f"unknown controller {name!r}: choose one of {', '.join(controller_names())}")
