@@ -24,7 +24,7 @@ import contextlib
 
 from firmware_emulator.physics.robot import WHEEL_LINKS, robot_urdf
 from roburoc_driver.control.types import PumpMode
-from roburoc_driver.model.params import Params
+from roburoc_driver.model.params import Geometry, Params
 from roburoc_driver.model.terrain import Scene
 
 
@@ -43,6 +43,11 @@ class Contact:
 def _quiet_client() -> BulletClient:
     with quiet_fds():  # pybullet's C code prints banners on connect
         return BulletClient(connection_mode=pybullet.DIRECT)
+
+
+def ranger_offset(g: Geometry) -> float:
+    """Ultrasonic ranger ahead of its module's pitch joint, m (in front of the bumper)."""
+    return g.axle_spacing / 2 + g.wheel_radius + 0.05
 
 
 class World:
@@ -288,8 +293,9 @@ class World:
         rot = np.array(self.client.getMatrixFromQuaternion(orn)).reshape(3, 3)
         sign = 1.0 if front else -1.0
         axis = rot[:, 0] * sign
-        # Link frame is at the pitch joint; the face is a lever + half a box ahead.
-        origin = np.array(pos) + axis * (g.axle_spacing / 2 + g.module_length / 2 + 0.01)
+        # Link frame is at the pitch joint; the ranger looks out just ahead of the bumper
+        # plate (lever + wheel radius + plate), so the ray never sees the robot itself.
+        origin = np.array(pos) + axis * ranger_offset(g)
         origin = origin + rot[:, 2] * self.p.sensors.ultrasonic_height
         rng = self.p.sensors.ultrasonic_range
         hit = self.client.rayTest(origin.tolist(), (origin + axis * rng).tolist())[0]

@@ -11,6 +11,7 @@ import time
 import numpy as np
 import pytest
 
+from firmware_emulator.physics.world import ranger_offset
 from roburoc_driver.analysis.truth import load_truth, tracking_metrics
 from roburoc_driver.logs.mcap_log import LogReadResult, read_messages
 from roburoc_driver.loop import RunConfig, run_driver
@@ -180,8 +181,7 @@ def test_ultrasonic_ranger_stops_the_robot_before_a_wall(bus_spec, start_emulato
     truth = load_truth(tmp_path / "emulator.mcap")
     p = load_params()
     g = p.geometry
-    face = g.axle_spacing / 2 + g.module_length / 2  # ranger on the front module's face
-    gap = 4.0 - (truth.x[-1] + face)
+    gap = 4.0 - (truth.x[-1] + g.axle_spacing / 2 + ranger_offset(g))
     # Held about stop_distance short of the wall (odometry and ranger noise aside).
     assert p.kinematic.stop_distance - 0.25 < gap < p.kinematic.stop_distance + 0.25
     assert abs(truth.u[-1]) < 0.02
