@@ -3,6 +3,8 @@ and wait until its nodes are on the bus."""
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import os
 import signal
 import socket
@@ -15,6 +17,12 @@ from collections import deque
 from roburoc_driver.errors import BusError
 
 READY = "emulator ready"
+
+
+def _die_with_parent() -> None:
+    """In the child: SIGTERM when the parent dies, so a killed `sim` leaves no emulator."""
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG (Linux)
 
 
 def free_port() -> int:
@@ -41,7 +49,8 @@ class EmulatorProcess:
     def start(self) -> EmulatorProcess:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(
-            self.args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
+            self.args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+            preexec_fn=_die_with_parent,
         )
         threading.Thread(target=self._pump, daemon=True).start()
         deadline = time.monotonic() + self.ready_timeout
