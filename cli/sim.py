@@ -64,8 +64,6 @@ def sim(
     """
     from cli.simrun import SimSetup, choose_bus, make_run_dir, simulate
     from firmware_emulator.emulator import parse_fault
-    from roburoc_driver.control.registry import controller_names
-    from roburoc_driver.errors import ConfigError
     from roburoc_driver.loop import RunConfig
     from roburoc_driver.model.params import load_params
     from roburoc_driver.model.terrain import parse_scene
@@ -75,21 +73,11 @@ def sim(
     params = load_params(params_file)
     terrain = parse_scene(scene, params.physics.ground_mu)
     path = parse_path(path_spec)
-    if controller not in controller_names():
-        raise ConfigError(
-            f"unknown controller {controller!r}: choose one of {', '.join(controller_names())}"
-        )
     for f in faults:
         parse_fault(f)
-    if not 1 <= rate <= params.loop.max_rate_hz:
-        raise ConfigError(f"--rate must be in [1, {params.loop.max_rate_hz:g}] Hz")
-    vmax = params.drive.max_speed * params.geometry.wheel_radius
-    if not 0 < speed <= vmax:
-        raise ConfigError(f"--speed must be in (0, {vmax:.2f}] m/s")
-    if not duration > 0:
-        raise ConfigError("--duration must be > 0 s")
-    spec = choose_bus(bus)
     cfg = RunConfig(path, controller, speed, duration, rate, clock, terrain)
+    cfg.validate(params)
+    spec = choose_bus(bus)
     run_dir = make_run_dir(out)
     progress = (lambda m: click.echo(m, err=True)) if as_json else click.echo
     setup = SimSetup(params, params_file, scene, cfg, spec, run_dir)

@@ -56,6 +56,21 @@ class RunConfig:
     clock: str = "realtime"  # what the emulator runs: decides how the loop waits
     scene: Scene | None = None  # the terrain map, for controllers that need the ground
 
+    def validate(self, params: Params) -> None:
+        """Every option checked before anything opens a bus or writes a file."""
+        from roburoc_driver.control.registry import controller_names
+
+        if self.controller not in controller_names():
+            names = ", ".join(controller_names())
+            raise ConfigError(f"unknown controller {self.controller!r}: choose one of {names}")
+        if not 1.0 <= self.rate_hz <= params.loop.max_rate_hz:
+            raise ConfigError(f"--rate must be in [1, {params.loop.max_rate_hz:g}] Hz")
+        vmax = params.drive.max_speed * params.geometry.wheel_radius
+        if not math.isfinite(self.speed) or not 0 < self.speed <= vmax:
+            raise ConfigError(f"--speed must be in (0, {vmax:.2f}] m/s")
+        if not self.duration > 0:
+            raise ConfigError("--duration must be > 0 s")
+
 
 @dataclass
 class RunResult:
@@ -105,10 +120,7 @@ class Loop:
         log: DriverLog | None,
         progress: Callable[[str], None],
     ) -> None:
-        if not 1.0 <= cfg.rate_hz <= params.loop.max_rate_hz:
-            raise ConfigError(
-                f"--rate must be in [1, {params.loop.max_rate_hz:g}] Hz, got {cfg.rate_hz:g}"
-            )
+        cfg.validate(params)
         self.p, self.master, self.devices, self.cfg, self.log = params, master, devices, cfg, log
         self.progress = progress
         self.T = 1.0 / cfg.rate_hz
@@ -322,11 +334,7 @@ def run_driver(
     progress: Callable[[str], None] = print,
 ) -> RunResult:
     """Open the bus, boot the network, run the loop, stop the nodes, close everything."""
-    vmax = params.drive.max_speed * params.geometry.wheel_radius
-    if not math.isfinite(cfg.speed) or not 0 < cfg.speed <= vmax:
-        raise ConfigError(f"--speed must be in (0, {vmax:.2f}] m/s")
-    if not cfg.duration > 0:
-        raise ConfigError("--duration must be > 0 s")
+    cfg.validate(params)
     # The bus thread must get the GIL quickly when a TPDO arrives (default switch: 5 ms).
     sys.setswitchinterval(0.0005)
     log = DriverLog(log_path) if log_path else None
