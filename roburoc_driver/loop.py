@@ -350,6 +350,8 @@ def run_driver(
     try:
         loop = Loop(params, master, devices, cfg, log, progress)
         progress(f"bus {bus} ({bus.source}); booting the CANopen network")
+        if cfg.clock == "lockstep":
+            master.for_lockstep()
         master.boot(period_s=loop.T, drive_mode=loop.controller.mode.value, progress=progress)
         if log:
             log.event(0.0, "boot", "all nodes booted, identified, configured and started")

@@ -103,6 +103,18 @@ class Master:
             self.network.subscribe(0x80 + spec.node_id, self._on_emcy)
         self.network.notifier = can.Notifier(bus, self.network.listeners, 0.5)
         self._next_heartbeat = 0.0
+        self.tolerance = 1.0  # heartbeat limits x this (lockstep: see Master.for_lockstep)
+
+    @property
+    def heartbeat_limit_ms(self) -> int:
+        """A node (or, on the nodes, the master) silent this long is lost."""
+        b = self.params.bus
+        return int(b.heartbeat_ms * b.heartbeat_misses * self.tolerance)
+
+    def for_lockstep(self) -> None:
+        """In lockstep both processes run flat out and may starve each other's heartbeat
+        threads on a loaded machine; the limits widen (wall time) so load is not a fault."""
+        self.tolerance = self.params.bus.lockstep_tolerance
 
     # --- supervision ----------------------------------------------------------------------
     def _on_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
@@ -128,7 +140,7 @@ class Master:
     def silent_nodes(self, now: float | None = None) -> list[NodeHealth]:
         """Nodes whose heartbeat is older than ``heartbeat_misses`` periods."""
         now = time.monotonic() if now is None else now
-        limit = self.params.bus.heartbeat_misses * self.params.bus.heartbeat_ms / 1000.0
+        limit = self.heartbeat_limit_ms / 1000.0
         return [h for h in self.health.values() if h.age(now) is None or h.age(now) > limit]
 
     def not_operational(self) -> list[NodeHealth]:
@@ -249,7 +261,7 @@ class Master:
             (
                 "heartbeat consumer",
                 node.sdo[0x1016][1],
-                (b.master_node_id << 16) | (b.heartbeat_ms * b.heartbeat_misses),
+                (b.master_node_id << 16) | min(self.heartbeat_limit_ms, 0xFFFF),
             ),
             ("cycle period", node.sdo[0x1006], int(round(period_s * 1e6))),
         ]

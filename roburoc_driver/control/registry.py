@@ -18,7 +18,7 @@ class Controller(Protocol):
 
 
 def controller_names() -> tuple[str, ...]:
-    return ("kinematic", "sliding-mode", "sliding-mode-optimal")
+    return ("kinematic", "sliding-mode", "sliding-mode-optimal", "optimal", "equal-rate")
 
 
 def make_controller(
@@ -33,6 +33,14 @@ def make_controller(
         from roburoc_driver.control.sliding_mode import SlidingModeController
 
         return SlidingModeController.from_params(params)
+    if name == "optimal":
+        from roburoc_driver.control.obstacle import OptimalCrossingController
+
+        return OptimalCrossingController(params, path, scene)
+    if name == "equal-rate":
+        from roburoc_driver.control.obstacle import EqualRateController
+
+        return EqualRateController(params, path)
     if name == "sliding-mode-optimal":
         # Sliding mode with the net force and yaw moment allocated by traction (issue 4).
         from roburoc_driver.control.allocation import TractionAllocator

@@ -104,6 +104,7 @@ class Bus:
     bitrate: int
     heartbeat_ms: int
     heartbeat_misses: int
+    lockstep_tolerance: float
     master_node_id: int
     boot_timeout_s: float
     sdo_timeout_s: float
