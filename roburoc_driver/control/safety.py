@@ -28,7 +28,7 @@ def check(
         return StopReason(
             "silent-node",
             node_name(node),
-            f"{node_name(node)} (node {node}) is silent: its heartbeat stopped (3 periods, x10 in lockstep)",
+            f"{node_name(node)} (node {node}) is silent: its heartbeat stopped",
         )
     for node, state in not_operational:
         return StopReason(
