@@ -297,6 +297,8 @@ class World:
         # plate (lever + wheel radius + plate), so the ray never sees the robot itself.
         origin = np.array(pos) + axis * ranger_offset(g)
         origin = origin + rot[:, 2] * self.p.sensors.ultrasonic_height
+        tilt = math.radians(self.p.sensors.ultrasonic_tilt_deg)  # beam tilted up, off the ground
+        axis = axis * math.cos(tilt) + rot[:, 2] * math.sin(tilt)
         rng = self.p.sensors.ultrasonic_range
         hit = self.client.rayTest(origin.tolist(), (origin + axis * rng).tolist())[0]
         if hit[0] < 0:

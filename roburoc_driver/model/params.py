@@ -78,6 +78,7 @@ class Sensors:
     ultrasonic_rate_hz: float
     ultrasonic_noise: float
     ultrasonic_height: float
+    ultrasonic_tilt_deg: float
     encoder_noise: float
     pump_angle_noise_deg: float
     gyro_noise: float

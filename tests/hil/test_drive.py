@@ -171,8 +171,8 @@ def test_lockstep_runs_are_deterministic(bus_spec, start_emulator, tmp_path):
 
 
 def test_ultrasonic_ranger_stops_the_robot_before_a_wall(bus_spec, start_emulator, tmp_path):
-    # A 0.45 m step is a wall for RobuROC6: above its bumper, far above what it can climb.
-    emu = start_emulator(bus_spec, "--clock", "lockstep", "--scene", "step:height=0.45,x=4")
+    # A 1 m step is a wall: the tilted-up beam sees it from 4 m, the bumper would hit it.
+    emu = start_emulator(bus_spec, "--clock", "lockstep", "--scene", "step:height=1.0,x=4")
     cfg = RunConfig(parse_path("line:length=8"), speed=1.0, duration=12, clock="lockstep")
     result = run_driver(load_params(), bus_spec, cfg, None, progress=lambda m: None)
     emu.stop()
