@@ -172,17 +172,25 @@ def _plot(rows: list[dict], path: object, out: FsPath, scene: str) -> None:
     import matplotlib.pyplot as plt
 
     from roburoc_driver.analysis.truth import load_truth
+    from roburoc_driver.model.terrain import parse_scene
 
-    fig, ax = plt.subplots(figsize=(10, 5))
+    fig, ax = plt.subplots(figsize=(12, 5))
+    sc = parse_scene(scene)
+    if sc.patch_mu is not None:
+        ax.axvspan(
+            sc.patch_x,
+            sc.patch_x + sc.patch_length,
+            color="0.9",
+            label=f"mu = {sc.patch_mu:g} patch",
+        )
     ax.plot(path.xy[:, 0], path.xy[:, 1], "k--", lw=1.5, label="path")
     for r in rows:
         tr = load_truth(FsPath(r["run_dir"]) / "emulator.mcap")
         ax.plot(tr.x, tr.y, lw=1, label=f"{r['controller']} {r['speed']:g} m/s")
-    ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_title(f"true paths on {scene}")
-    ax.legend(fontsize=7, loc="best")
+    ax.set_ylabel("y (m, scale exaggerated)")
+    ax.set_title(f"true paths (ground truth) on {scene}", fontsize=9)
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     fig.tight_layout()
     fig.savefig(out, dpi=120)
     plt.close(fig)
@@ -192,6 +200,12 @@ def _register() -> None:
     from cli.analyze_traction import traction
 
     analyze.add_command(traction)
+
+    from cli.analyze_clearance import clearance
+    from cli.analyze_step import step
+
+    analyze.add_command(step)
+    analyze.add_command(clearance)
 
 
 _register()

@@ -153,3 +153,13 @@ def test_speed_profile_brakes_ahead_of_curves_and_obstacles():
     assert prof.obstacle_limit(2.6) == pytest.approx(math.sqrt(2 * 0.8 * 2.0))
     planner = Planner(parse_path("line:length=10"), prof)
     assert planner.reference(0.0, 0.0, front_range=0.55).speed == 0.0 and planner.obstacle
+
+
+def test_parse_list_of_values_and_ranges():
+    from cli.analyze import parse_list
+
+    assert parse_list("0.3,0.5,0.8", "--mu") == [0.3, 0.5, 0.8]
+    assert parse_list("0.3:1.0:0.1", "--mu") == pytest.approx([0.3 + 0.1 * i for i in range(8)])
+    for bad in ("", "a,b", "1:0:0.1", "0:1:0"):
+        with pytest.raises(ConfigError):
+            parse_list(bad, "--mu")
