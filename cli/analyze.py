@@ -37,7 +37,13 @@ def parse_list(text: str, what: str) -> list[float]:
 
 
 def _tracking_run(
-    params_file: str | None, scene: str, path_spec: str, controller: str, speed: float, run_dir: str
+    params_file: str | None,
+    scene: str,
+    path_spec: str,
+    controller: str,
+    speed: float,
+    run_dir: str,
+    bus: str | None = None,
 ) -> dict:
     """One lockstep run in a worker process (its own emulator child)."""
     from cli.simrun import SimSetup, choose_bus, simulate
@@ -53,7 +59,7 @@ def _tracking_run(
     cfg = RunConfig(path, controller, speed, duration, params.loop.rate_hz, "lockstep", terrain)
     d = FsPath(run_dir)
     d.mkdir(parents=True, exist_ok=True)
-    setup = SimSetup(params, params_file, scene, cfg, choose_bus(None), d)
+    setup = SimSetup(params, params_file, scene, cfg, choose_bus(bus), d)
     result, s = simulate(setup, progress=lambda m: None)
     completed = bool(result.completed and not result.safe_stops and s["goal_distance_m"] < 0.5)
     return {
@@ -90,6 +96,12 @@ def _tracking_run(
     default=None,
     help="Runs and tracking.png here (default runs/tracking-<timestamp>).",
 )
+@click.option(
+    "--bus",
+    metavar="SPEC",
+    default=None,
+    help="socketcan:CHANNEL (one run at a time) or remote (default: private ports).",
+)
 @handle_errors
 def tracking(
     scene: str,
@@ -100,6 +112,7 @@ def tracking(
     jobs: int | None,
     as_json: bool,
     out: str | None,
+    bus: str | None,
 ) -> None:
     """Each controller at each speed in lockstep on the same scene and path; lateral and
     heading error, torque total variation (chattering) and completion from ground truth; a
@@ -126,6 +139,11 @@ def tracking(
                 f"unknown controller {c!r}: choose from {', '.join(controller_names())}"
             )
     n_jobs = jobs or os.cpu_count() or 1
+    if bus:
+        from cli.simrun import choose_bus
+
+        choose_bus(bus)  # validated now, not in a worker
+        n_jobs = 1  # one named bus: runs in parallel would hear each other's nodes
     if n_jobs < 1:
         raise ConfigError("--jobs must be >= 1")
     base = FsPath(out) if out else FsPath("runs") / f"tracking-{dt.datetime.now():%Y%m%d-%H%M%S}"
@@ -137,7 +155,7 @@ def tracking(
     with ProcessPoolExecutor(max_workers=n_jobs) as pool:
         futures = {
             pool.submit(
-                _tracking_run, params_file, scene, path_spec, c, v, str(base / f"{c}-{v:g}")
+                _tracking_run, params_file, scene, path_spec, c, v, str(base / f"{c}-{v:g}"), bus
             ): (c, v)
             for c, v in tasks
         }

@@ -29,8 +29,16 @@ def machine() -> str:
 @params_option
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @click.option("--out", metavar="DIR", default=None, help="Keep the runs' logs here.")
+@click.option(
+    "--bus",
+    metavar="SPEC",
+    default=None,
+    help="socketcan:CHANNEL or remote:ws://127.0.0.1:PORT (default: a private port).",
+)
 @handle_errors
-def loop(seconds: float, params_file: str | None, as_json: bool, out: str | None) -> None:
+def loop(
+    seconds: float, params_file: str | None, as_json: bool, out: str | None, bus: str | None
+) -> None:
     """Lateness p50/p99/max and overruns of the realtime loop at 100 Hz and 500 Hz, and the
     lockstep real-time factor at 100 Hz, each against a fresh emulator process."""
     from cli.simrun import SimSetup, choose_bus, simulate
@@ -50,7 +58,7 @@ def loop(seconds: float, params_file: str | None, as_json: bool, out: str | None
             d = base / f"{clock}-{rate:g}hz"
             d.mkdir(parents=True, exist_ok=True)
             cfg = RunConfig(path, "kinematic", 0.5, seconds, rate, clock)
-            setup = SimSetup(params, params_file, "flat", cfg, choose_bus(None), d)
+            setup = SimSetup(params, params_file, "flat", cfg, choose_bus(bus), d)
             if not as_json:
                 click.echo(f"running {clock} at {rate:g} Hz for {seconds:g} s ...", err=True)
             _, s = simulate(setup, progress=lambda m: None)
