@@ -100,7 +100,8 @@ def _tracking_run(
     "--bus",
     metavar="SPEC",
     default=None,
-    help="socketcan:CHANNEL (one run at a time) or remote (default: private ports).",
+    help="socketcan:CHANNEL or remote:ws://127.0.0.1:PORT, one run at a time "
+    "(default: a private port per run, runs in parallel).",
 )
 @handle_errors
 def tracking(
