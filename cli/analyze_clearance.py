@@ -1,0 +1,141 @@
+"""`roburoc analyze clearance`: largest step crossed (÷ r) against mu, physics deciding."""
+
+from __future__ import annotations
+
+import datetime as dt
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path as FsPath
+
+import click
+
+from cli.analyze import parse_list
+from cli.analyze_step import CROSSING_CONTROLLERS
+from cli.common import handle_errors, params_option, print_json
+
+H_MAX_OVER_R = 1.4  # upper end of the bisection, in wheel radii
+
+
+def _bisect_worker(
+    params_file: str | None, mu: float, controller: str, steps: int, base: str
+) -> dict:
+    """One controller's bisection at one mu: sequential lockstep runs in this worker."""
+    from cli.analyze_step import run_crossing
+    from roburoc_driver.analysis.crossing import bisect_clearance
+    from roburoc_driver.model.params import load_params
+
+    r = load_params(params_file).geometry.wheel_radius
+    runs: list[dict] = []
+
+    def crosses(h_over_r: float) -> bool:
+        d = FsPath(base) / f"{controller}-mu{mu:g}-h{h_over_r:.4f}"
+        row = run_crossing(params_file, h_over_r * r, mu, controller, str(d))
+        runs.append(row)
+        return bool(row["crossed"])
+
+    best, trials = bisect_clearance(crosses, 0.0, H_MAX_OVER_R, steps)
+    return {"mu": mu, "controller": controller, "h_over_r": best, "trials": trials, "runs": runs}
+
+
+@click.command("clearance")
+@click.option("--mu", "mus", required=True, metavar="LIST", help="Frictions: 0.4,0.6 or 0.4:1:0.2.")
+@click.option(
+    "--steps", type=int, default=5, show_default=True, help="Bisection steps in [0, 1.4 r]."
+)
+@params_option
+@click.option("--jobs", type=int, default=None, help="Parallel workers (default: CPU cores).")
+@click.option("--json", "as_json", is_flag=True, help="A JSON list of rows.")
+@click.option(
+    "--out",
+    metavar="DIR",
+    default=None,
+    help="Runs, clearance.json and clearance.png here (default runs/clearance-<ts>).",
+)
+@handle_errors
+def clearance(
+    mus: str,
+    steps: int,
+    params_file: str | None,
+    jobs: int | None,
+    as_json: bool,
+    out: str | None,
+) -> None:
+    """For each mu the largest step height / wheel radius crossed in lockstep emulator runs
+    with `optimal` and with `equal-rate` (bisection over runs), and the quasi-static bound of
+    the planar model (force-feasible crossing inside the friction cones and torque limits)."""
+    import json
+
+    from roburoc_driver.errors import ConfigError
+    from roburoc_driver.model.kinetostatics import quasi_static_max_step
+    from roburoc_driver.model.params import load_params
+
+    params = load_params(params_file)
+    mu_list = parse_list(mus, "--mu")
+    if any(not 0 < m <= 3 for m in mu_list):
+        raise ConfigError("--mu values must be in (0, 3]")
+    if not 1 <= steps <= 12:
+        raise ConfigError("--steps must be in [1, 12]")
+    n_jobs = jobs or os.cpu_count() or 1
+    if n_jobs < 1:
+        raise ConfigError("--jobs must be >= 1")
+    base = FsPath(out) if out else FsPath("runs") / f"clearance-{dt.datetime.now():%Y%m%d-%H%M%S}"
+    if base.exists() and any(base.iterdir()):
+        raise ConfigError(f"--out {base} exists and is not empty")
+    base.mkdir(parents=True, exist_ok=True)
+    results: dict[tuple[float, str], dict] = {}
+    with ProcessPoolExecutor(max_workers=n_jobs) as pool:
+        futures = [
+            pool.submit(_bisect_worker, params_file, m, c, steps, str(base))
+            for m in mu_list
+            for c in CROSSING_CONTROLLERS
+        ]
+        with click.progressbar(
+            length=len(futures), label="bisections", file=click.get_text_stream("stderr")
+        ) as bar:
+            for fut in as_completed(futures):
+                res = fut.result()
+                results[(res["mu"], res["controller"])] = res
+                bar.update(1)
+    rows = [
+        {
+            "mu": m,
+            "optimal_h_over_r": results[(m, "optimal")]["h_over_r"],
+            "equal_rate_h_over_r": results[(m, "equal-rate")]["h_over_r"],
+            "quasi_static_h_over_r": quasi_static_max_step(params, m),
+        }
+        for m in mu_list
+    ]
+    detail = {"rows": rows, "bisections": list(results.values())}
+    (base / "clearance.json").write_text(json.dumps(detail, indent=2, default=float))
+    _plot(rows, base / "clearance.png")
+    if as_json:
+        print_json(rows)
+        return
+    click.echo(f"{'mu':>5} {'optimal':>8} {'equal-rate':>10} {'quasi-static':>12}   (h / r)")
+    for r in rows:
+        click.echo(
+            f"{r['mu']:>5g} {r['optimal_h_over_r']:>8.3f} {r['equal_rate_h_over_r']:>10.3f} "
+            f"{r['quasi_static_h_over_r']:>12.3f}"
+        )
+    click.echo(f"runs, clearance.json and clearance.png in {base}")
+
+
+def _plot(rows: list[dict], out: FsPath) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    mu = [r["mu"] for r in rows]
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    ax.plot(mu, [r["optimal_h_over_r"] for r in rows], "o-", label="optimal (emulator)")
+    ax.plot(mu, [r["equal_rate_h_over_r"] for r in rows], "s-", label="equal-rate (emulator)")
+    ax.plot(mu, [r["quasi_static_h_over_r"] for r in rows], "k--", label="quasi-static bound")
+    ax.set_xlabel("mu")
+    ax.set_ylabel("largest step crossed / wheel radius")
+    ax.set_title("step clearance against friction")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)

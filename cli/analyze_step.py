@@ -1,0 +1,170 @@
+"""`roburoc analyze step`: one lockstep step crossing, judged by ground truth (Fig. 4a)."""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+import shutil
+from pathlib import Path as FsPath
+
+import click
+
+from cli.common import handle_errors, params_option, print_json
+
+CROSSING_CONTROLLERS = ("optimal", "equal-rate")
+STEP_X = 2.0  # m, the step edge; the robot's middle axle starts at x = 0
+PATH_SPEC = "line:length=5"
+CROSSING_SPEED = 0.3  # m/s, what the planner is given (the controllers hold their own speed)
+# Sim seconds: 0.3 m/s reaches the target (x ~ 2.65 m) in ~10 s; a stuck robot is given up.
+CROSSING_DURATION = 20.0
+
+
+MAX_RETRIES = 2
+
+
+def _host_stop(stops: list[dict]) -> bool:
+    """A safe stop from heartbeat supervision only (a node silent, or a drive's EMCY 0x8130
+    heartbeat/life-guard error): on a host shared by several lockstep runs a tick can take
+    longer than 3 heartbeat periods of wall time.  That is the host, not the crossing, so the
+    run is repeated; a bumper, a fault or any other EMCY is the crossing's outcome."""
+    return bool(stops) and all(
+        s["kind"] in ("silent-node", "nmt-state") or "0x8130" in s["text"] for s in stops
+    )
+
+
+def step_scene(height: float, mu: float) -> str:
+    return f"step:height={height:.6g},x={STEP_X:g},mu={mu:g}"
+
+
+def run_crossing(
+    params_file: str | None,
+    height: float,
+    mu: float,
+    controller: str,
+    run_dir: str,
+    duration: float = CROSSING_DURATION,
+) -> dict:
+    """One lockstep crossing with its own emulator child (safe in a worker process)."""
+    from cli.simrun import SimSetup, choose_bus, simulate
+    from roburoc_driver.analysis.crossing import crossing_metrics
+    from roburoc_driver.analysis.truth import load_truth
+    from roburoc_driver.loop import RunConfig
+    from roburoc_driver.model.params import load_params
+    from roburoc_driver.model.terrain import parse_scene
+    from roburoc_driver.planning.paths import parse_path
+
+    params = load_params(params_file)
+    scene = step_scene(height, mu)
+    terrain = parse_scene(scene, params.physics.ground_mu)
+    cfg = RunConfig(
+        parse_path(PATH_SPEC),
+        controller,
+        CROSSING_SPEED,
+        duration,
+        params.loop.rate_hz,
+        "lockstep",
+        terrain,
+    )
+    d = FsPath(run_dir)
+    retries = 0
+    while True:
+        d.mkdir(parents=True, exist_ok=True)
+        setup = SimSetup(params, params_file, scene, cfg, choose_bus(None), d)
+        result, _ = simulate(setup, lambda m: None)
+        if not _host_stop(result.safe_stops) or retries >= MAX_RETRIES:
+            break
+        retries += 1
+        shutil.rmtree(d, ignore_errors=True)
+    truth = load_truth(d / "emulator.mcap")
+    m = crossing_metrics(
+        truth, STEP_X, params.geometry.axle_spacing, safe_stops=len(result.safe_stops), mu=mu
+    )
+    return {
+        "height_m": height,
+        "h_over_r": height / params.geometry.wheel_radius,
+        "mu": mu,
+        "controller": controller,
+        **m.as_dict(),
+        "safe_stop_reasons": [s["text"] for s in result.safe_stops],
+        "retries": retries,
+        "host_stop": _host_stop(result.safe_stops),
+        "run_dir": str(d),
+    }
+
+
+def plot_traction(run_dir: FsPath, mu: float, title: str, out: FsPath) -> None:
+    """|f_T/f_N| of every wheel over time from the truth (loaded samples), mu as a line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from roburoc_driver.analysis.crossing import traction_ratios
+    from roburoc_driver.analysis.truth import load_truth
+    from roburoc_driver.control.types import WHEELS
+
+    truth = load_truth(run_dir / "emulator.mcap")
+    ratios = traction_ratios(truth)
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    for i, name in enumerate(WHEELS):
+        ax.plot(truth.t, ratios[:, i], lw=0.8, label=name)
+    ax.axhline(mu, color="k", ls="--", lw=1.2, label=f"mu = {mu:g}")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("|f_T / f_N| (ground truth, f_N > 20 N)")
+    ax.set_ylim(0, max(1.5 * mu, 0.1))
+    ax.set_title(title)
+    ax.legend(ncol=7, fontsize=8, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
+@click.command("step")
+@click.option("--height", type=float, required=True, help="Step height, m.")
+@click.option("--mu", type=float, default=0.8, show_default=True, help="Ground friction.")
+@click.option(
+    "--controller",
+    type=click.Choice(CROSSING_CONTROLLERS),
+    default="optimal",
+    show_default=True,
+)
+@params_option
+@click.option("--json", "as_json", is_flag=True, help="One JSON object.")
+@click.option(
+    "--out", metavar="DIR", default=None, help="Run and step.png here (default runs/step-<ts>)."
+)
+@handle_errors
+def step(
+    height: float,
+    mu: float,
+    controller: str,
+    params_file: str | None,
+    as_json: bool,
+    out: str | None,
+) -> None:
+    """One lockstep crossing of step:height=H,x=2,mu=M on line:length=5: crossed (the rear
+    wheel got past the edge by ground truth, no safe stop) and the largest |f_T/f_N| of each
+    wheel while loaded, plus a PNG of the traction ratios over time."""
+    from roburoc_driver.errors import ConfigError
+
+    if not (math.isfinite(height) and 0.0 <= height <= 1.0):
+        raise ConfigError("--height must be in [0, 1] m")
+    if not (math.isfinite(mu) and 0.0 < mu <= 3.0):
+        raise ConfigError("--mu must be in (0, 3]")
+    d = FsPath(out) if out else FsPath("runs") / f"step-{dt.datetime.now():%Y%m%d-%H%M%S}"
+    if d.exists() and any(d.iterdir()):
+        raise ConfigError(f"--out {d} exists and is not empty")
+    row = run_crossing(params_file, height, mu, controller, str(d / "run"))
+    png = d / "step.png"
+    title = f"{controller}: {height:g} m step (h/r = {row['h_over_r']:.2f}), mu = {mu:g}"
+    plot_traction(FsPath(row["run_dir"]), mu, title, png)
+    row["png"] = str(png)
+    if as_json:
+        print_json(row)
+        return
+    peaks = " ".join("  -  " if v is None else f"{v:5.2f}" for v in row["max_traction_coefficient"])
+    click.echo(f"{title}: crossed {row['crossed']} (max x {row['max_x_m']:.2f} m)")
+    click.echo(f"max |f_T/f_N| FL FR ML MR RL RR: {peaks}")
+    if row["safe_stop_reasons"]:
+        click.echo("safe stops: " + "; ".join(row["safe_stop_reasons"]))
+    click.echo(f"run and step.png in {d}")
