@@ -39,7 +39,7 @@ from roburoc_driver.model.kinetostatics import (
     equilibrium,
     joints_and_axles,
 )
-from roburoc_driver.model.params import Params, build_section
+from roburoc_driver.model.params import Params, build_section, extra_section
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.planning.paths import Path
 
@@ -83,12 +83,9 @@ class CrossingParams:
 
 
 def crossing_params(params: Params) -> CrossingParams:
-    where = f"{params.source}: [obstacle]"
-    section = params.extra.get("obstacle")
+    section, where = extra_section(params, "obstacle")
     if section is None:
         return CrossingParams()
-    if not isinstance(section, dict):
-        raise ConfigError(f"{where}: expected a table")
     # Keys left out keep their defaults: the section tunes, it need not restate.
     p = build_section(CrossingParams, {**dataclasses.asdict(CrossingParams()), **section}, where)
     p.validate(where)

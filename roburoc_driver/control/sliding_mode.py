@@ -25,7 +25,7 @@ from scipy.linalg import solve_continuous_lyapunov
 from roburoc_driver.control.types import LEFT, RIGHT, Command, DriveMode, Estimate, Reference
 from roburoc_driver.errors import ConfigError
 from roburoc_driver.model.dynamics import DynamicModel
-from roburoc_driver.model.params import Params, build_section
+from roburoc_driver.model.params import Params, build_section, extra_section
 
 # (net longitudinal force N, yaw moment N m, estimate) -> six wheel torques N m, FL..RR
 Allocator = Callable[[float, float, Estimate], tuple[float, ...]]
@@ -69,12 +69,9 @@ class SlidingModeParams:
 def sliding_mode_params(params: Params) -> SlidingModeParams:
     """[sliding_mode] of ``params`` (without its [sliding_mode.model] sub-table), or the
     documented defaults when the section is absent."""
-    where = f"{params.source}: [sliding_mode]"
-    section = params.extra.get("sliding_mode")
+    section, where = extra_section(params, "sliding_mode")
     if section is None:
         return SlidingModeParams()
-    if not isinstance(section, dict):
-        raise ConfigError(f"{where}: expected a table")
     table = {k: v for k, v in section.items() if k != "model"}
     p = build_section(SlidingModeParams, table, where)
     p.validate(where)

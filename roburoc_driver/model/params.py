@@ -186,6 +186,15 @@ _SECTIONS = {
 }
 
 
+def extra_section(params: Params, name: str) -> tuple[dict[str, Any] | None, str]:
+    """An optional section of a later capability: (its table or None, where for messages)."""
+    where = f"{params.source}: [{name}]"
+    section = params.extra.get(name)
+    if section is not None and not isinstance(section, dict):
+        raise ConfigError(f"{where}: expected a table")
+    return section, where
+
+
 def params_from_dict(data: dict[str, Any], source: str = "<dict>") -> Params:
     hints = get_type_hints(Params)
     sections = {}
