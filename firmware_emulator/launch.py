@@ -49,7 +49,11 @@ class EmulatorProcess:
     def start(self) -> EmulatorProcess:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(
-            self.args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+            self.args,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=env,
             preexec_fn=_die_with_parent,
         )
         threading.Thread(target=self._pump, daemon=True).start()
