@@ -178,7 +178,7 @@ class Loop:
         still_since: float | None = None
         enable_deadline = 3.0
         t0 = time.monotonic()
-        self.master.tap.take_dlcs()
+        self.master.tap.take_counts()
         k = 0  # ticks run
         n = 0  # deadline slot of this tick (n >= k once deadlines are skipped)
         last_n = -1
@@ -319,7 +319,7 @@ class Loop:
         r.wall_s = time.monotonic() - t0
         r.sim_s = n * T
         r.bus_load_percent = measured_load_percent(
-            self.master.tap.take_dlcs(), r.wall_s, self.p.bus.bitrate
+            self.master.tap.take_counts(), r.wall_s, self.p.bus.bitrate
         )
         r.final_estimate = est
         r.bad_frames = self.devices.decode_errors

@@ -37,7 +37,7 @@ class FrameTap(can.Listener):
 
     def __init__(self) -> None:
         self.sinks: list[Callable[[str, int, bytes, float], None]] = []
-        self.dlcs: list[int] = []
+        self._by_dlc = [0] * 9  # frames seen per data length: constant memory on long runs
         self._lock = threading.Lock()
 
     def on_message_received(self, msg: can.Message) -> None:
@@ -48,13 +48,14 @@ class FrameTap(can.Listener):
 
     def _record(self, direction: str, can_id: int, data: bytes, t: float) -> None:
         with self._lock:
-            self.dlcs.append(len(data))
+            self._by_dlc[min(len(data), 8)] += 1
         for sink in self.sinks:
             sink(direction, can_id, data, t)
 
-    def take_dlcs(self) -> list[int]:
+    def take_counts(self) -> list[int]:
+        """Frames per data length (0-8 bytes) since the last call."""
         with self._lock:
-            out, self.dlcs = self.dlcs, []
+            out, self._by_dlc = self._by_dlc, [0] * 9
             return out
 
 

@@ -68,8 +68,12 @@ def load_percent(rate_hz: float, params: Params | None = None) -> float:
     return 100.0 * sum(line.bits_per_s for line in traffic(rate_hz, p)) / p.bus.bitrate
 
 
-def measured_load_percent(dlcs: list[int], seconds: float, bitrate: int = 1_000_000) -> float:
-    """Bus load of frames actually seen (their DLCs) over ``seconds``, worst-case stuffing."""
+def measured_load_percent(
+    frames_by_dlc: list[int], seconds: float, bitrate: int = 1_000_000
+) -> float:
+    """Bus load of the frames actually seen (``frames_by_dlc[n]`` frames of n bytes) over
+    ``seconds``, worst-case stuffing."""
     if seconds <= 0:
         return 0.0
-    return 100.0 * sum(frame_bits_worst(d) for d in dlcs) / seconds / bitrate
+    bits = sum(frame_bits_worst(d) * n for d, n in enumerate(frames_by_dlc))
+    return 100.0 * bits / seconds / bitrate

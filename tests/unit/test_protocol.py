@@ -147,3 +147,13 @@ def test_identity_objects_distinguish_device_types():
     }
     assert len(codes) == 5
     assert struct.calcsize("<Hhi") == 8
+
+
+def test_measured_load_from_frame_counts():
+    from roburoc_driver.protocol.budget import measured_load_percent
+
+    counts = [0] * 9
+    counts[8] = 1000  # 1000 eight-byte frames in 1 s: 135 kbit of 1 Mbit/s
+    counts[0] = 100
+    assert measured_load_percent(counts, 1.0) == pytest.approx(100 * (135_000 + 5_500) / 1e6)
+    assert measured_load_percent(counts, 0.0) == 0.0
