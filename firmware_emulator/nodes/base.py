@@ -85,6 +85,9 @@ class FirmwareNode:
         self.local.add_write_callback(self.local.nmt.on_write)
         self.local.add_write_callback(self._on_sdo_write)
         self.layouts: dict[str, PdoLayout] = pdo_layouts(spec.device_type, spec.node_id)
+        tpdos = [(n, lay) for n, lay in self.layouts.items() if n.startswith("tpdo")]
+        self.tx_type = {n: lay.transmission_type for n, lay in tpdos}  # 0x180x:2, EDS default
+        self.event_timer_ms = {n: lay.event_timer_ms for n, lay in tpdos}  # 0x180x:5
         self.lock = threading.Lock()
         self.heartbeat_ms = self.od[0x1017].default
         self._next_heartbeat = 0.0
@@ -130,6 +133,13 @@ class FirmwareNode:
         return handler
 
     def _on_sdo_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        if 0x1800 <= index <= 0x1803 and f"tpdo{index - 0x17FF}" in self.layouts:
+            # TPDO communication parameters, kept decoded: read on every SYNC.
+            name = f"tpdo{index - 0x17FF}"
+            if subindex == 2:
+                self.tx_type[name] = data[0]
+            elif subindex == 5:
+                (self.event_timer_ms[name],) = struct.unpack("<H", data)
         if index == 0x1016 and subindex == 1:
             (word,) = struct.unpack("<I", data)
             self.master_id = (word >> 16) & 0x7F
@@ -152,7 +162,7 @@ class FirmwareNode:
         for name, layout in self.layouts.items():
             if not name.startswith("tpdo"):
                 continue
-            ttype = self.sdo_value(0x1800 + int(name[4:]) - 1, 2)
+            ttype = self.tx_type[name]
             n = counter - 1 if counter is not None else self.sync_count
             if 1 <= ttype <= 240 and n % ttype == 0:
                 self.send_tpdo(layout)

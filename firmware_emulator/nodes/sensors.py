@@ -113,7 +113,7 @@ class BumperFirmware(FirmwareNode):
         pressed = world.bumper(self.front)
         now = self.ctx.now()
         layout = self.layouts["tpdo1"]
-        period = self.sdo_value(0x1800, 5) / 1000.0
+        period = self.event_timer_ms["tpdo1"] / 1000.0
         if self.nmt_state != 5 or self.silenced:
             self.pressed = pressed
             return
