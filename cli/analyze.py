@@ -118,8 +118,7 @@ def tracking(
     """Each controller at each speed in lockstep on the same scene and path; lateral and
     heading error, torque total variation (chattering) and completion from ground truth; a
     PNG overlays the true paths."""
-    import datetime as dt
-
+    from cli.simrun import make_run_dir
     from roburoc_driver.control.registry import controller_names
     from roburoc_driver.errors import ConfigError
     from roburoc_driver.model.params import load_params
@@ -147,10 +146,7 @@ def tracking(
         n_jobs = 1  # one named bus: runs in parallel would hear each other's nodes
     if n_jobs < 1:
         raise ConfigError("--jobs must be >= 1")
-    base = FsPath(out) if out else FsPath("runs") / f"tracking-{dt.datetime.now():%Y%m%d-%H%M%S}"
-    if base.exists() and any(base.iterdir()):
-        raise ConfigError(f"--out {base} exists and is not empty")
-    base.mkdir(parents=True, exist_ok=True)
+    base = make_run_dir(out, "tracking-")
     tasks = [(c, v) for c in names for v in speed_list]
     rows = []
     with ProcessPoolExecutor(max_workers=n_jobs) as pool:

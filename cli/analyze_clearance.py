@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import datetime as dt
 import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path as FsPath
@@ -78,10 +77,9 @@ def clearance(
     n_jobs = jobs or os.cpu_count() or 1
     if n_jobs < 1:
         raise ConfigError("--jobs must be >= 1")
-    base = FsPath(out) if out else FsPath("runs") / f"clearance-{dt.datetime.now():%Y%m%d-%H%M%S}"
-    if base.exists() and any(base.iterdir()):
-        raise ConfigError(f"--out {base} exists and is not empty")
-    base.mkdir(parents=True, exist_ok=True)
+    from cli.simrun import make_run_dir
+
+    base = make_run_dir(out, "clearance-")
     results: dict[tuple[float, str], dict] = {}
     with ProcessPoolExecutor(max_workers=n_jobs) as pool:
         futures = [

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import datetime as dt
 import math
 import shutil
 from pathlib import Path as FsPath
@@ -151,9 +150,9 @@ def step(
         raise ConfigError("--height must be in [0, 1] m")
     if not (math.isfinite(mu) and 0.0 < mu <= 3.0):
         raise ConfigError("--mu must be in (0, 3]")
-    d = FsPath(out) if out else FsPath("runs") / f"step-{dt.datetime.now():%Y%m%d-%H%M%S}"
-    if d.exists() and any(d.iterdir()):
-        raise ConfigError(f"--out {d} exists and is not empty")
+    from cli.simrun import make_run_dir
+
+    d = make_run_dir(out, "step-")
     row = run_crossing(params_file, height, mu, controller, str(d / "run"))
     png = d / "step.png"
     title = f"{controller}: {height:g} m step (h/r = {row['h_over_r']:.2f}), mu = {mu:g}"

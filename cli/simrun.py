@@ -47,11 +47,12 @@ def choose_bus(text: str | None) -> BusSpec:
     return spec
 
 
-def make_run_dir(out: str | None) -> FsPath:
+def make_run_dir(out: str | None, prefix: str = "") -> FsPath:
+    """``--out`` (must be absent or empty) or a new ``runs/<prefix><timestamp>``."""
     if out:
         d = FsPath(out)
     else:
-        stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        stamp = prefix + dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         d = FsPath("runs") / stamp
         n = 1
         while d.exists():
