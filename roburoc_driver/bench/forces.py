@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 
-from roburoc_driver.control.forces import optimal_contact_forces
 from roburoc_driver.model.kinetostatics import (
     PlanarGeometry,
     default_weight,
@@ -26,6 +25,7 @@ from roburoc_driver.model.kinetostatics import (
     step_crossing,
 )
 from roburoc_driver.model.params import Params, load_params
+from roburoc_driver.solvers.forces import optimal_contact_forces
 
 H_OVER_R = (0.05, 1.6)  # step heights drawn uniformly in this range of h / r
 MU = (0.3, 1.0)  # friction coefficients drawn uniformly in this range

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from roburoc_driver.control.forces import optimal_contact_forces
 from roburoc_driver.control.types import LEFT, Estimate
 from roburoc_driver.model.kinetostatics import (
     PlanarGeometry,
@@ -24,6 +23,7 @@ from roburoc_driver.model.kinetostatics import (
     settle,
 )
 from roburoc_driver.model.params import Params
+from roburoc_driver.solvers.forces import optimal_contact_forces
 
 
 def static_loads(params: Params) -> np.ndarray:

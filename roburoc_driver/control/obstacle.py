@@ -6,7 +6,7 @@ cyclic synchronous velocity mode, the drives' velocity loops deciding the torque
 ``OptimalCrossingController`` drives in torque mode.  Each tick it rebuilds the planar
 configuration from the estimate (middle axle ``est.x``, middle pitch from its inclinometer,
 pitch joints from the pump node) and the terrain map, solves the optimal contact-force
-distribution (``control.forces``, fast solver, warm-started, torque limits) for quasi-static
+distribution (``solvers.forces``, fast solver, warm-started, torque limits) for quasi-static
 equilibrium plus the net forward force a speed PI asks for, and commands ``tau = r f_T``
 split equally between the left and right wheel of each module.  Folding the PI force into
 the equilibrium (instead of adding torques afterwards) keeps the distribution the optimal
@@ -26,7 +26,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from roburoc_driver.control.forces import ForceDistributionError, optimal_contact_forces
 from roburoc_driver.control.types import Command, DriveMode, Estimate, Reference
 from roburoc_driver.errors import ConfigError
 from roburoc_driver.model.kinetostatics import (
@@ -42,6 +41,7 @@ from roburoc_driver.model.kinetostatics import (
 from roburoc_driver.model.params import Params, build_section, extra_section
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.planning.paths import Path
+from roburoc_driver.solvers.forces import ForceDistributionError, optimal_contact_forces
 
 STATUS_OPTIMAL = 0.0  # Command.info["status"]: numbers, the log takes floats only
 STATUS_INFEASIBLE = 1.0

@@ -39,9 +39,9 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from scipy.optimize import brentq
 
-from roburoc_driver.control.forces import ForceSolution, optimal_contact_forces
 from roburoc_driver.errors import ConfigError, RoburocError
 from roburoc_driver.model.params import Params
+from roburoc_driver.solvers.forces import ForceSolution, optimal_contact_forces
 
 N_COORDS = 8  # x, z, pitch, q_front, q_rear, th_F, th_M, th_R
 

@@ -10,9 +10,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from roburoc_driver.control.forces import ForceDistributionError, optimal_contact_forces
 from roburoc_driver.model.kinetostatics import quasi_static_max_step
 from roburoc_driver.model.params import load_params
+from roburoc_driver.solvers.forces import ForceDistributionError, optimal_contact_forces
 
 
 def psi_independent(f, mu, w, d, c=None):
@@ -217,7 +217,7 @@ def test_unbounded_problem_raises(solver):
 @pytest.mark.parametrize("seed", range(4))
 def test_numpy_kernel_agrees_with_generated_kernel(monkeypatch, seed):
     """Large problems take the NumPy path; force it on small ones and compare."""
-    from roburoc_driver.control import forces_fast
+    from roburoc_driver.solvers import forces_fast
 
     G, g, mu, w, spatial, c = _seeded_problem(np.random.default_rng(seed))
     generated = optimal_contact_forces(G, g, mu, w, spatial=spatial, f_t_max=c)

@@ -10,10 +10,10 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from roburoc_driver.control.forces import optimal_contact_forces
 from roburoc_driver.model import kinetostatics as ks
 from roburoc_driver.model import kinetostatics_spatial as ksp
 from roburoc_driver.model.params import load_params
+from roburoc_driver.solvers.forces import optimal_contact_forces
 
 FD = 1e-6  # central differences: error ~ FD^2, rounding ~ 1e-16 / FD
 

@@ -14,7 +14,6 @@ import pytest
 
 from roburoc_driver.analysis.crossing import bisect_clearance, crossing_metrics, traction_ratios
 from roburoc_driver.analysis.truth import Truth
-from roburoc_driver.control.forces import optimal_contact_forces
 from roburoc_driver.control.obstacle import (
     FALLBACK_NONE,
     STATUS_OPTIMAL,
@@ -33,6 +32,7 @@ from roburoc_driver.model.kinetostatics import (
 from roburoc_driver.model.params import load_params
 from roburoc_driver.model.terrain import parse_scene
 from roburoc_driver.planning.paths import parse_path
+from roburoc_driver.solvers.forces import optimal_contact_forces
 
 STEP_X = 2.0
 PARAMS = load_params()

@@ -198,7 +198,11 @@ def test_straight_acceleration_matches_reduced_model(model):
     expected = model.b_u * (tau - model.rolling_resistance) / model.longitudinal_mass
     # 5 %: the wheels slip a little ahead of the body, which the reduced model neglects.
     assert s[U] / (n * dt) == pytest.approx(expected, rel=0.05)
-    assert s[2] == 0.0 and s[4] == 0.0 and s[5] == 0.0
+    # Equal torques on a symmetric robot: yaw, side slip and yaw rate stay at rounding level
+    # (relative to the forward speed reached), not exactly zero: summation order differs
+    # between numpy builds.
+    scale = abs(s[U])
+    assert abs(s[2]) < 1e-12 and abs(s[4]) < 1e-12 * scale and abs(s[5]) < 1e-12 * scale
 
 
 @settings(max_examples=80, deadline=None)

@@ -1,0 +1,1 @@
+"""Optimisers the model, the controllers and the analyses use (contact-force distribution)."""
