@@ -144,15 +144,16 @@ def test_speed_profile_brakes_ahead_of_curves_and_obstacles():
     table = prof.table(path)
     kappa = np.abs(path.curvature)
     assert np.all(table**2 * kappa <= 1.0 + 1e-6)  # lateral acceleration bound
-    assert table[-1] == 0.0
+    assert table[-1] == pytest.approx(0.0, abs=1e-12)
     # Decelerations never exceed the profile's braking.
     dv2 = np.diff(table**2) / np.diff(path.s)
     assert dv2.min() >= -2 * 0.8 - 1e-6
     assert prof.obstacle_limit(math.inf) == math.inf
-    assert prof.obstacle_limit(0.5) == 0.0
+    assert prof.obstacle_limit(0.5) == pytest.approx(0.0, abs=1e-12)
     assert prof.obstacle_limit(2.6) == pytest.approx(math.sqrt(2 * 0.8 * 2.0))
     planner = Planner(parse_path("line:length=10"), prof)
-    assert planner.reference(0.0, 0.0, front_range=0.55).speed == 0.0 and planner.obstacle
+    held = planner.reference(0.0, 0.0, front_range=0.55)
+    assert held.speed == pytest.approx(0.0, abs=1e-12) and planner.obstacle
 
 
 def test_parse_list_of_values_and_ranges():

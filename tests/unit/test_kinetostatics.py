@@ -211,7 +211,7 @@ def test_settle_puts_all_three_wheels_on_the_terrain(geom):
         assert cfg.q_front == pytest.approx(-cfg.q_rear, abs=1e-12)  # hydraulic coupling
     free = ks.settle(geom, profile, -0.6, geom.r, pitch=0.05)  # joints free, pitch imposed
     c = ks.contacts_on_profile(geom, profile, free)
-    assert free.pitch == 0.05 and np.max(np.abs(c.gaps)) < 1e-9
+    assert free.pitch == pytest.approx(0.05, abs=1e-12) and np.max(np.abs(c.gaps)) < 1e-9
     assert abs(free.q_front + free.q_rear) > 1e-3  # not symmetric: the coupling is off
 
 

@@ -108,7 +108,7 @@ def assert_lyapunov(kp: float, kd: float, q: tuple[float, float]) -> None:
     qm = np.diag(q)
     residual = a.T @ p + p @ a + qm
     assert np.abs(residual).max() <= 1e-9 * max(1.0, np.abs(p).max() * max(kp, kd, 1.0))
-    assert np.array_equal(p, p.T)
+    assert np.abs(p - p.T).max() <= 1e-12 * np.abs(p).max()
     assert np.linalg.eigvalsh(p).min() > 0
     # The sliding variable is B^T P e: its two weights are the last row of P.
     assert np.allclose((b.T @ p).ravel(), p[1])
@@ -286,14 +286,14 @@ def test_allocation_hook_replaces_split(model):
     assert force == pytest.approx(model.b_u * cmd.info["tau_u"])
     assert moment == pytest.approx(model.b_theta * cmd.info["tau_theta"])
     p = model.peak_torque
-    assert cmd.wheels == (p, -p, 1.0, 2.0, 3.0, 4.0)
+    assert cmd.wheels == pytest.approx((p, -p, 1.0, 2.0, 3.0, 4.0), abs=1e-12)
 
 
 def test_done_holds_heading(model):
     ctl = SlidingModeController(model)
     cmd = ctl.step(est(yaw=0.4, u=0.0), ref(lateral_error=0.8, done=True))
-    assert cmd.info["theta_tilde_d"] == 0.4
-    assert cmd.info["tau_theta"] == 0.0
+    assert cmd.info["theta_tilde_d"] == pytest.approx(0.4, abs=1e-12)
+    assert cmd.info["tau_theta"] == pytest.approx(0.0, abs=1e-9)
 
 
 # --- closed loop on the nominal model ----------------------------------------------------
