@@ -253,11 +253,13 @@ class OptimalCrossingController:
             fallback = FALLBACK_HOLD
             self.last_ft = self.last_ft * self.cp.hold_decay
             ft = self.last_ft.copy()
-        else:
+        else:  # no distribution yet: an equal share of the PI force, within the limit
             fallback = FALLBACK_EQUAL
-            ft = np.full(3, f_pi / 3.0)
+            ft = np.full(3, max(-self.f_t_max, min(self.f_t_max, f_pi / 3.0)))
         r = self.geom.r
-        per_wheel = np.clip(0.5 * r * ft, -self.peak, self.peak)
+        # No clamp here: the solver's torque limit keeps every distribution within
+        # torque_margin x peak, so what the log shows is what the optimiser chose.
+        per_wheel = 0.5 * r * ft
         per_wheel = np.where(np.isfinite(per_wheel), per_wheel, 0.0)
         wheels = tuple(float(t) for t in np.repeat(per_wheel, 2))  # FL FR ML MR RL RR
         fn = f[1::2] if f is not None else np.zeros(3)

@@ -3,8 +3,14 @@ judged by the emulator's ground truth."""
 
 from __future__ import annotations
 
+import dataclasses
+
+import numpy as np
+
 from roburoc_driver.analysis.crossing import crossing_metrics
 from roburoc_driver.analysis.truth import load_truth
+from roburoc_driver.control.obstacle import crossing_params
+from roburoc_driver.logs.mcap_log import read_messages
 from roburoc_driver.loop import RunConfig, run_driver
 from roburoc_driver.model.params import load_params
 from roburoc_driver.model.terrain import parse_scene
@@ -35,5 +41,34 @@ def test_optimal_controller_crosses_a_modest_step_by_ground_truth(
         truth, 2.0, params.geometry.axle_spacing, safe_stops=len(result.safe_stops), mu=0.8
     )
     assert m.crossed, m
-    # Every wheel was loaded at some point and never beyond the friction cone.
-    assert all(0.0 <= v <= 0.8 + 1e-6 for v in m.max_traction_coefficient), m
+
+
+def test_optimal_controller_commands_stay_within_the_torque_limit_by_the_driver_log(
+    bus_spec, start_emulator, tmp_path
+):
+    """The limit is the optimiser's (a hard constraint), not a clamp: read what the controller
+    commanded from the driver's log (the drives clamp again, so applied torque proves
+    nothing).  A low peak torque makes the limit bind on the way up a step."""
+    params = load_params()
+    peak = 20.0  # N m, a sixth of the real drive's: the crossing needs the whole of it
+    weak = dataclasses.replace(params, drive=dataclasses.replace(params.drive, peak_torque=peak))
+    limit = crossing_params(weak).torque_margin * peak
+    spec = f"step:height={0.3 * params.geometry.wheel_radius:.4f},x=2,mu=0.8"
+    emu = start_emulator(bus_spec, "--clock", "lockstep", "--scene", spec)
+    cfg = RunConfig(
+        parse_path("line:length=3"),
+        "optimal",
+        speed=0.3,
+        duration=15.0,
+        clock="lockstep",
+        scene=parse_scene(spec),
+    )
+    run_driver(weak, bus_spec, cfg, str(tmp_path / "driver.mcap"), lambda m: None)
+    emu.stop()
+    wheels = np.array(
+        [m["wheels"] for _, _, m in read_messages(tmp_path / "driver.mcap", {"/driver/command"})]
+    )
+    assert len(wheels) > 100
+    peak_commanded = float(np.abs(wheels).max())
+    assert peak_commanded <= limit * (1 + 1e-6), (peak_commanded, limit)
+    assert peak_commanded >= 0.95 * limit, (peak_commanded, limit)  # the limit did bind

@@ -314,13 +314,25 @@ def test_traction_ellipse_definitions():
     np.testing.assert_allclose(np.linalg.norm(w.weighted_axes, axis=0), w.weighted_singular_values)
 
 
-def test_traction_along_step_stays_inside_the_friction_cone(params):
+def test_traction_along_step_is_the_reference_optimum_in_equilibrium(params):
+    """Each row's forces are the reference solver's optimum for the same configuration, they
+    balance the robot (G f = g, from the model, not the solver), and the torques are
+    r f_T / 2 per wheel of the planar contact."""
     mu = 0.8
-    rows = ks.traction_along_step(params, 0.5 * params.geometry.wheel_radius, n=25, mu=mu)
+    geom = ks.PlanarGeometry.from_params(params)
+    rows = ks.traction_along_step(params, 0.5 * geom.r, n=25, mu=mu)
     assert len(rows) > 15
     assert all(r.forces.status == "optimal" for r in rows)
+    w, limit = ks.default_weight(geom), ks.planar_force_limit(params)
+    for r in rows[::4]:
+        contacts = ks.contacts_on_profile(geom, ks.Step(0.5 * geom.r), r.config)
+        G, g = ks.equilibrium(geom, r.config, contacts)
+        f = r.forces.f
+        assert np.linalg.norm(G @ f - g) <= 1e-9 * max(np.linalg.norm(g), 1.0)
+        ref = optimal_contact_forces(G, g, mu, w, solver="reference", f_t_max=limit)
+        assert r.forces.objective <= ref.objective + 1e-6 * max(1.0, abs(ref.objective))
+        np.testing.assert_allclose(r.torques, 0.5 * geom.r * f[0::2], rtol=1e-12)
     traction = np.array([r.traction for r in rows])
-    assert np.max(traction) < mu and np.max(traction) > 0.05  # climbing needs traction
-    assert np.max(np.abs([r.torques for r in rows])) < params.drive.peak_torque
+    assert np.max(traction) > 0.05  # climbing needs traction: the rows are not all flat
     xs = [r.position for r in rows]
     assert xs == sorted(xs)

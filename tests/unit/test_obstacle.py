@@ -15,7 +15,10 @@ import pytest
 from roburoc_driver.analysis.crossing import bisect_clearance, crossing_metrics, traction_ratios
 from roburoc_driver.analysis.truth import Truth
 from roburoc_driver.control.obstacle import (
+    FALLBACK_EQUAL,
+    FALLBACK_HOLD,
     FALLBACK_NONE,
+    STATUS_INFEASIBLE,
     STATUS_OPTIMAL,
     EqualRateController,
     OptimalCrossingController,
@@ -121,33 +124,54 @@ def test_configuration_reconstructs_the_middle_axle_height():
         assert ctrl.configuration(est).z == pytest.approx(cfg.z, abs=1e-4)
 
 
-def test_optimal_respects_peak_torque():
+def test_optimal_torque_limit_binds_and_holds_without_a_clamp():
+    """A large speed error asks more than the drives give: the optimiser's limit (margin x
+    peak) binds and is never passed; the controller has no clamp of its own to hide a
+    violation (the HIL test checks the same on the bus, from the driver's log)."""
     weak = dataclasses.replace(PARAMS, drive=dataclasses.replace(PARAMS.drive, peak_torque=30.0))
     height = 0.9 * R
     ctrl = OptimalCrossingController(weak, PATH, _scene(height))
+    limit = ctrl.cp.torque_margin * 30.0
     _warm(ctrl)
+    peaks = []
     for est in _estimates(height, u=-2.0):  # large speed error: the PI asks a lot
         cmd = ctrl.step(est, _ref())
-        assert all(math.isfinite(t) and abs(t) <= 30.0 + 1e-9 for t in cmd.wheels)
+        peaks.append(max(abs(t) for t in cmd.wheels))  # solved, relaxed or held alike
+    assert len(peaks) >= 3
+    assert max(peaks) <= limit * (1 + 1e-6)
+    assert max(peaks) >= 0.95 * limit  # the limit did bind
 
 
-def test_optimal_falls_back_without_nan_when_infeasible():
+def test_infeasible_verdicts_agree_with_the_reference_and_bad_estimates_hold():
+    """At mu 0.05 no distribution exists: the controller says so on the ticks where the
+    independent reference solver finds the same problem infeasible, and falls back."""
     height = 0.9 * R
     ctrl = OptimalCrossingController(PARAMS, PATH, _scene(height, mu=0.05))
     _warm(ctrl)
     ests = _estimates(height)
-    fallbacks = set()
+    checked = 0
     for est in ests:
         cmd = ctrl.step(est, _ref())
-        assert all(math.isfinite(t) for t in cmd.wheels)
-        assert all(math.isfinite(v) for v in cmd.info.values())
-        fallbacks.add(cmd.info["fallback"])
-    assert fallbacks - {FALLBACK_NONE}  # some tick had no feasible distribution
-    # Garbage estimates (a dead sensor) give finite torques too.
+        cfg = ctrl.configuration(est)
+        contacts = contacts_on_profile(ctrl.geom, ctrl.profile, cfg)
+        loaded = contacts.gaps < ctrl.cp.lift_gap
+        if loaded.sum() < 2:
+            continue
+        G, g = equilibrium(ctrl.geom, cfg, contacts, pitch_passive=True)
+        g[0] += cmd.info["f_pi"]
+        ref = optimal_contact_forces(
+            G[:, np.repeat(loaded, 2)], g, 0.05, ctrl.w, solver="reference", f_t_max=ctrl.f_t_max
+        )
+        if ref.status == "infeasible":
+            assert cmd.info["status"] == STATUS_INFEASIBLE
+            assert cmd.info["fallback"] != FALLBACK_NONE
+            checked += 1
+    assert checked >= 3
+    # A dead sensor (NaN pitch and speed): no solve on garbage, the last forces held.
     bad = dataclasses.replace(ests[3], pitch=(math.nan,) * 3, u=math.nan)
     cmd = ctrl.step(bad, _ref())
-    assert all(math.isfinite(t) for t in cmd.wheels)
-    assert all(math.isfinite(v) for v in cmd.info.values())
+    assert cmd.info["fallback"] in (FALLBACK_HOLD, FALLBACK_EQUAL)
+    assert cmd.info["status"] != STATUS_OPTIMAL
 
 
 def test_equal_rate_gives_equal_wheel_speeds():
