@@ -6,8 +6,10 @@ import click
 
 from cli.analyze import analyze
 from cli.bench import bench
+from cli.bench_log import bench_log
 from cli.drive import drive
 from cli.emulate import emulate
+from cli.log import log
 from cli.nodes import nodes
 from cli.sim import sim
 
@@ -27,6 +29,8 @@ cli.add_command(nodes)
 cli.add_command(sim)
 cli.add_command(bench)
 cli.add_command(analyze)
+cli.add_command(log)
+bench.add_command(bench_log)
 
 
 def main() -> None:

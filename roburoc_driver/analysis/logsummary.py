@@ -1,0 +1,339 @@
+"""A run's figures recomputed from its logs alone, in one streaming pass per file.
+
+The driver figures are those `roburoc sim` prints (``RunResult.summary``), rebuilt from
+``/driver/timing``, ``/driver/events`` and ``/can/frames``; the tracking errors are
+``analysis.truth.tracking_metrics`` on the emulator's ground truth, against the path the
+planner followed (rebuilt from ``/driver/reference``, or given).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path as FsPath
+from typing import Any
+
+import numpy as np
+
+from roburoc_driver.analysis.truth import Truth, tracking_metrics
+from roburoc_driver.logs.inspect import McapScan, run_files
+from roburoc_driver.network import EMCY_TEXT
+from roburoc_driver.planning import paths
+from roburoc_driver.protocol.budget import frame_bits_worst
+from roburoc_driver.protocol.nodes import NODES, node_name
+from roburoc_driver.protocol.pdo import pdo_layouts
+
+BIN_S = 0.1  # bus load time bins, s
+BITRATE = 1_000_000
+# CiA 301 function codes (COB-ID >> 7) that carry a node id in the low 7 bits.
+FUNCTIONS = {
+    0x1: "EMCY",
+    0x3: "TPDO1",
+    0x4: "RPDO1",
+    0x5: "TPDO2",
+    0x6: "RPDO2",
+    0x7: "TPDO3",
+    0x8: "RPDO3",
+    0x9: "TPDO4",
+    0xA: "RPDO4",
+    0xB: "SDO tx",
+    0xC: "SDO rx",
+    0xE: "heartbeat",
+}
+
+
+def classify(can_id: int) -> tuple[str, int | None]:
+    """(function, node id) of a COB-ID; NMT (0x000) and SYNC (0x080) belong to no node."""
+    if can_id == 0x000:
+        return "NMT", None
+    if can_id == 0x080:
+        return "SYNC", None
+    fn = FUNCTIONS.get(can_id >> 7)
+    if fn is None or not can_id & 0x7F:
+        return f"0x{can_id:03X}", None
+    return fn, can_id & 0x7F
+
+
+def _tpdo_dlc() -> dict[int, int]:
+    """COB-ID -> data length of every TPDO1 the driver decodes (devices.proxies.Devices)."""
+    out = {}
+    for spec in NODES:
+        layout = pdo_layouts(spec.device_type, spec.node_id).get("tpdo1")
+        if layout is not None:
+            out[layout.cob_id] = layout.dlc
+    return out
+
+
+def _chunk_messages(view: Any, cid: int | None) -> list[dict]:
+    """One chunk's messages of one channel, decoded in one json call."""
+    if cid is None or cid not in view.index:
+        return []
+    return json.loads(b"[" + b",".join(p for _, p in view.payloads(cid)) + b"]")
+
+
+@dataclass
+class DriverStats:
+    """Everything `summary` needs from driver.mcap, gathered in one pass."""
+
+    frames: Counter = field(default_factory=Counter)  # (bin, dir, id, dlc) -> frames
+    emcys: list[dict] = field(default_factory=list)
+    timing: list[tuple[float, float, int, bool, bool]] = field(default_factory=list)
+    tick_wall_ns: list[int] = field(default_factory=list)  # first and last tick log time
+    events: list[dict] = field(default_factory=list)
+    reference: list[tuple[float, float, float]] = field(default_factory=list)
+    health: str = ""
+    truncated: bool = False
+    scan: McapScan | None = None  # the finished pass: channels, counts, times, health
+
+
+def _frame_pass(stats: DriverStats, frames: list[dict]) -> None:
+    stats.frames.update((int(m["t"] / BIN_S), m["dir"], m["id"], m["dlc"]) for m in frames)
+    for m in frames:
+        if 0x80 < m["id"] < 0x100:
+            data = bytes.fromhex(m["data"])
+            code = int.from_bytes(data[:2], "little") if len(data) >= 2 else 0
+            stats.emcys.append(
+                {
+                    "t": m["t"],
+                    "node": node_name(m["id"] - 0x80),
+                    "code": f"0x{code:04X}",
+                    "text": EMCY_TEXT.get(code, "") if code else "error reset",
+                }
+            )
+
+
+def read_driver(path: str | FsPath, check_crc: bool = False) -> DriverStats:
+    scan, st = McapScan(path, check_crc=check_crc), DriverStats()
+    for view in scan.chunks():
+        ids = {c.topic: c.id for c in scan.channels.values()}
+        _frame_pass(st, _chunk_messages(view, ids.get("/can/frames")))
+        timing = view.index.get(ids.get("/driver/timing"))
+        if timing is not None and len(timing):
+            if not st.tick_wall_ns:
+                st.tick_wall_ns.append(int(timing["log_time"][0]))
+            st.tick_wall_ns[1:] = [int(timing["log_time"][-1])]
+        for m in _chunk_messages(view, ids.get("/driver/timing")):
+            st.timing.append(
+                (m["t"], m["lateness_ms"], m["tick"], bool(m["overrun"]), bool(m["missing"]))
+            )
+        st.events += _chunk_messages(view, ids.get("/driver/events"))
+        st.reference += [
+            (m["s"], m["x"], m["y"]) for m in _chunk_messages(view, ids.get("/driver/reference"))
+        ]
+    st.health, st.truncated = scan.health.describe(), scan.health.truncated
+    st.scan = scan
+    return st
+
+
+def read_truth(path: str | FsPath) -> tuple[Truth, str]:
+    """The emulator's /truth/state as analysis.truth.Truth, chunk by chunk, and the file's
+    health."""
+    scan = McapScan(path)
+    cols: dict[str, list] = {k: [] for k in ("t", "x", "y", "yaw", "u", "ws", "wt", "n", "f")}
+    log_time: list[np.ndarray] = []
+    for view in scan.chunks():
+        cid = next((c.id for c in scan.channels.values() if c.topic == "/truth/state"), None)
+        rows = _chunk_messages(view, cid)
+        if not rows:
+            continue
+        log_time.append(view.index[cid]["log_time"])
+        for k in ("t", "x", "y", "yaw", "u"):
+            cols[k] += [m[k] for m in rows]
+        cols["ws"] += [m["wheel_speeds"] for m in rows]
+        cols["wt"] += [m["wheel_torques"] for m in rows]
+        cols["n"] += [[c["normal_N"] for c in m["contacts"]] for m in rows]
+        cols["f"] += [[c["tangential_N"] for c in m["contacts"]] for m in rows]
+
+    def arr(k: str, six: bool = False) -> np.ndarray:
+        a = np.array(cols[k], dtype=float)
+        return a.reshape(-1, 6) if six else a
+
+    return Truth(
+        t=arr("t"),
+        x=arr("x"),
+        y=arr("y"),
+        yaw=arr("yaw"),
+        u=arr("u"),
+        wheel_speeds=arr("ws", True),
+        wheel_torques=arr("wt", True),
+        log_time_ns=np.concatenate(log_time) if log_time else np.zeros(0, np.int64),
+        normal=arr("n", True),
+        tangential=arr("f", True),
+        truncated=scan.health.truncated,
+    ), scan.health.describe()
+
+
+def reference_path(reference: list[tuple[float, float, float]]) -> paths.Path | None:
+    """The path the planner followed, from its reference points (arc length, x, y)."""
+    if len(reference) < 2:
+        return None
+    pts: dict[float, tuple[float, float]] = {}
+    for s, x, y in reference:
+        pts.setdefault(round(s, 6), (x, y))
+    xy = np.array([pts[s] for s in sorted(pts)], dtype=float)
+    try:
+        return paths._from_xy("from /driver/reference", xy)
+    except Exception:  # fewer than two distinct points: the robot never moved
+        return None
+
+
+def _percentiles(values: list[float]) -> dict[str, float]:
+    lat = np.array(values) if values else np.zeros(1)
+    return {
+        "lateness_p50_ms": float(np.percentile(lat, 50)),
+        "lateness_p90_ms": float(np.percentile(lat, 90)),
+        "lateness_p99_ms": float(np.percentile(lat, 99)),
+        "lateness_max_ms": float(lat.max()),
+    }
+
+
+def loop_figures(st: DriverStats) -> dict[str, Any]:
+    """RunResult.summary()'s figures from /driver/timing and /driver/events."""
+    ev = st.events
+    enabled = next((e["t"] for e in ev if e["kind"] == "enabled"), math.inf)
+    stops = [e for e in ev if e["kind"] == "safe-stop"]
+    t = np.array([r[0] for r in st.timing]) if st.timing else np.zeros(0)
+    period = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    slots = int(round(t[-1] / period)) + 1 if period > 0 else len(t)
+    sim_s = slots * period
+    wall_s = (st.tick_wall_ns[-1] - st.tick_wall_ns[0]) / 1e9 + period if st.tick_wall_ns else 0.0
+    return {
+        "ticks": len(st.timing),
+        **_percentiles([r[1] for r in st.timing if r[0] >= enabled]),
+        "overruns": sum(r[3] for r in st.timing),
+        "skipped_deadlines": max(slots - len(st.timing), 0),
+        "missing_tpdo_ticks": sum(1 for r in st.timing if r[4] and r[2] > 2),
+        "safe_stops": len(stops),
+        "safe_stop_reasons": [e["text"] for e in stops],
+        "completed": any(e["kind"] == "done" and e["text"] == "path complete" for e in ev),
+        "rate_hz": 1.0 / period if period > 0 else 0.0,
+        "loop_s": sim_s,
+        "wall_s": wall_s,
+        "real_time_factor": sim_s / wall_s if wall_s > 0 else 0.0,
+    }
+
+
+def bus_figures(st: DriverStats, bitrate: int = BITRATE) -> dict[str, Any]:
+    """Per-node frame counts, decode errors, EMCYs and the bus load (worst-case stuffing):
+    over the loop (as `sim` measures it) and per BIN_S bin."""
+    tpdo_dlc = _tpdo_dlc()
+    per_node: dict[str, Counter] = {}
+    by_bin: Counter = Counter()
+    decode_errors = 0
+    lo, hi = (
+        (st.tick_wall_ns[0] / 1e9 / BIN_S, st.tick_wall_ns[-1] / 1e9 / BIN_S)
+        if st.tick_wall_ns
+        else (-math.inf, math.inf)
+    )
+    loop_bits = 0
+    for (b, d, cid, dlc), n in st.frames.items():
+        fn, node = classify(cid)
+        key = node_name(node) if node is not None else fn
+        per_node.setdefault(key, Counter())[f"{fn} {d}"] += n
+        bits = frame_bits_worst(min(dlc, 8)) * n
+        by_bin[b] += bits
+        if lo <= b <= hi:
+            loop_bits += bits
+        if d == "rx" and cid in tpdo_dlc and dlc != tpdo_dlc[cid]:
+            decode_errors += n
+    bins = sorted(by_bin)
+    t0 = bins[0] if bins else 0
+    wall = (hi - lo + 1) * BIN_S if st.tick_wall_ns else 0.0
+    return {
+        "frames": sum(st.frames.values()),
+        "frames_per_node": {k: dict(sorted(v.items())) for k, v in sorted(per_node.items())},
+        "bad_frames": decode_errors,
+        "emcy": len(st.emcys),
+        "emcys": st.emcys,
+        "bus_load_percent": 100.0 * loop_bits / wall / bitrate if wall > 0 else 0.0,
+        "bus_load_series": {
+            "bin_s": BIN_S,
+            "t_s": [round((b - t0) * BIN_S, 3) for b in bins],
+            "percent": [100.0 * by_bin[b] / BIN_S / bitrate for b in bins],
+        },
+    }
+
+
+def summarize(target: str | FsPath, path_spec: str | None = None) -> dict[str, Any]:
+    """The summary of a run directory or one MCAP file (driver or emulator)."""
+    drv, emu = run_files(target)
+    with ProcessPoolExecutor(2) if drv and emu else _Inline() as pool:
+        fut_truth = pool.submit(read_truth, emu) if emu else None
+        st = read_driver(drv) if drv else None
+        truth, truth_health = fut_truth.result() if fut_truth else (None, "")
+    out: dict[str, Any] = {"run": str(target), "files": {}}
+    if st is not None:
+        out["files"]["driver.mcap"] = st.health
+        out |= loop_figures(st) | bus_figures(st)
+        out["loop_lateness_percentiles_ms"] = {k: out[k] for k in out if k.startswith("lateness_")}
+    if truth is not None:
+        out["files"]["emulator.mcap"] = truth_health
+        path = paths.parse_path(path_spec) if path_spec else None
+        if path is None and st is not None:
+            path = reference_path(st.reference)
+        out["path"] = path.spec if path is not None else None
+        if path is not None:
+            out |= tracking_metrics(truth, path)
+    out["truncated"] = [k for k, v in out["files"].items() if v.startswith("TRUNCATED")]
+    return out
+
+
+class _Inline:
+    """ProcessPoolExecutor's shape, run in this process (one file: nothing to overlap)."""
+
+    def __enter__(self) -> _Inline:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def submit(self, fn: Any, *args: Any) -> Any:
+        from concurrent.futures import Future
+
+        f: Future = Future()
+        f.set_result(fn(*args))
+        return f
+
+
+def file_info(path: str | FsPath) -> dict[str, Any]:
+    """`log info` of one MCAP file: duration, topics, nodes on the bus, events, health."""
+    from roburoc_driver.logs.inspect import read_profile
+
+    profile = read_profile(path)
+    st: DriverStats | None = None
+    events: list[dict] = []
+    if profile == "roburoc-emulator":
+        scan = McapScan(path, check_crc=True)
+        from roburoc_driver.logs.inspect import iter_messages
+
+        events = [m for _, _, m in iter_messages(scan, {"/truth/events"})]
+    else:
+        st = read_driver(path, check_crc=True)
+        scan, events = st.scan, st.events
+    dur = (scan.end_ns - scan.start_ns) / 1e9 if scan.start_ns is not None else 0.0
+    out: dict[str, Any] = {
+        "file": str(path),
+        "profile": profile,
+        "duration_s": dur,
+        "health": scan.health.describe(),
+        "truncated": scan.health.truncated,
+        "messages": scan.health.messages,
+        "topics": {
+            c.topic: {"schema": c.schema_name, "messages": c.count}
+            for c in sorted(scan.channels.values(), key=lambda c: c.topic)
+        },
+        "events": events,
+    }
+    if st is not None:
+        seen: Counter = Counter()
+        for (_, _, cid, _), n in st.frames.items():
+            _, node = classify(cid)
+            if node is not None:
+                seen[node] += n
+        out["nodes"] = {f"{n} {node_name(n)}": seen[n] for n in sorted(seen)}
+        out["safe_stops"] = [e for e in events if e["kind"] == "safe-stop"]
+        out["emcys"] = st.emcys
+    return out
