@@ -135,3 +135,111 @@ def summary(run: str, as_json: bool, path_spec: str | None) -> None:
         for node, kinds in s["frames_per_node"].items():
             parts = ", ".join(f"{k} {n}" for k, n in kinds.items())
             click.echo(f"  {node:<20} {sum(kinds.values()):>8}  ({parts})")
+
+
+def _driver_file(run: str):
+    from roburoc_driver.errors import ConfigError
+    from roburoc_driver.logs.inspect import run_files
+
+    drv, emu = run_files(run)
+    if drv is None:
+        raise ConfigError(f"{run}: no driver.mcap (the CAN frames are in the driver's log)")
+    return drv, emu
+
+
+@log.command("can")
+@click.argument("run")
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(("asc", "blf", "log", "csv")),
+    default=None,
+    help="File format (default: from FILE's suffix).",
+)
+@click.option("-o", "--out", "out", metavar="FILE", required=True, help="Output file.")
+@click.option(
+    "--side",
+    type=click.Choice(("driver", "emulator", "both")),
+    default="both",
+    show_default=True,
+    help="Only the frames the driver sent (tx), the emulator's nodes sent (rx), or all.",
+)
+@handle_errors
+def can_cmd(run: str, fmt: str | None, out: str, side: str) -> None:
+    """The recorded CAN frames (/can/frames) in python-can's file formats (asc, blf,
+    log = candump -L, csv), frame for frame: read them back with can.LogReader, play them
+    with `python -m can.player FILE`."""
+    from roburoc_driver.logs.canio import SIDES, export_frames, format_of, iter_frames
+    from roburoc_driver.logs.inspect import McapScan
+
+    drv, _ = _driver_file(run)
+    fmt = format_of(out, fmt)
+    scan = McapScan(drv)
+    n = export_frames(iter_frames(scan, SIDES[side]), out, fmt)
+    click.echo(f"{n} frames -> {out} ({fmt})")
+    if scan.health.truncated:
+        click.echo(f"  driver.mcap: {scan.health.describe()}")
+
+
+@log.command("replay")
+@click.argument("run")
+@click.option(
+    "--bus",
+    "bus",
+    metavar="SPEC",
+    default=None,
+    help="Bus to play onto "
+    "(virtual:NAME, remote:ws://127.0.0.1:PORT, socketcan:CH; default as `drive`).",
+)
+@click.option(
+    "--speed", type=float, default=1.0, show_default=True, help="Time scale: 2 plays twice as fast."
+)
+@click.option(
+    "--side",
+    type=click.Choice(("driver", "emulator", "both")),
+    default="driver",
+    show_default=True,
+    help="driver: the frames the driver sent (play them at an emulator or a robot); "
+    "emulator: the nodes' frames (play them at a driver); both: at a logger.",
+)
+@click.option(
+    "--clock",
+    type=click.Choice(("auto", "realtime", "lockstep")),
+    default="auto",
+    show_default=True,
+    help="realtime: recorded timing; lockstep: one loop period per SYNC tick; auto: the "
+    "run's own clock (the emulator's boot event, else the loop's lateness).",
+)
+@handle_errors
+def replay_cmd(run: str, bus: str | None, speed: float, side: str, clock: str) -> None:
+    """Play the recorded frames of one side onto a bus with their recorded timing."""
+    from roburoc_driver.bus import open_bus, resolve_bus_spec
+    from roburoc_driver.errors import ConfigError
+    from roburoc_driver.logs.canio import (
+        SIDES,
+        iter_frames,
+        replay,
+        run_clock,
+        tick_schedule,
+        wall_schedule,
+    )
+    from roburoc_driver.logs.inspect import McapScan
+
+    if not speed > 0:
+        raise ConfigError("--speed must be > 0")
+    drv, emu = _driver_file(run)
+    found, period = run_clock(drv, emu)
+    clock = found if clock == "auto" else clock
+    spec = resolve_bus_spec(bus)
+    scan = McapScan(drv)
+    frames = iter_frames(scan)
+    schedule = tick_schedule(frames, period) if clock == "lockstep" else wall_schedule(frames)
+    click.echo(f"replaying the {side} side of {drv} onto {spec} ({clock} timing, x{speed:g})")
+    b = open_bus(spec)
+    try:
+        n = replay(schedule, b.send, SIDES[side], speed)
+    finally:
+        b.shutdown()
+    click.echo(f"{n} frames sent")
+    if scan.health.truncated:
+        click.echo(f"  driver.mcap: {scan.health.describe()}")
