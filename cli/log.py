@@ -243,3 +243,33 @@ def replay_cmd(run: str, bus: str | None, speed: float, side: str, clock: str) -
     click.echo(f"{n} frames sent")
     if scan.health.truncated:
         click.echo(f"  driver.mcap: {scan.health.describe()}")
+
+
+@log.command("export")
+@click.argument("run")
+@click.option(
+    "--format", "fmt", type=click.Choice(("csv", "parquet")), default="csv", show_default=True
+)
+@click.option(
+    "--topics",
+    metavar="T1,T2",
+    default=None,
+    help="Comma-separated topics (default: all), e.g. /driver/timing,/truth/state.",
+)
+@click.option("--out", metavar="DIR", default=None, help="Output directory (default RUN/export).")
+@handle_errors
+def export(run: str, fmt: str, topics: str | None, out: str | None) -> None:
+    """One table per topic (DIR/<topic>.csv or .parquet), columns from the topic's JSON
+    Schema, nested fields flattened with dotted names (wheels.0, contacts.0.normal_N), plus
+    log_time_ns."""
+    from pathlib import Path
+
+    from roburoc_driver.analysis.logexport import export_tables
+    from roburoc_driver.logs.inspect import run_files
+
+    files = [f for f in run_files(run) if f is not None]
+    base = Path(run) if Path(run).is_dir() else Path(run).parent
+    wanted = {t.strip() for t in topics.split(",") if t.strip()} if topics else None
+    done = export_tables(files, Path(out) if out else base / "export", fmt, wanted)
+    for topic, (path, rows) in sorted(done.items()):
+        click.echo(f"{topic:<20} {rows:>9} rows -> {path}")
