@@ -273,3 +273,53 @@ def export(run: str, fmt: str, topics: str | None, out: str | None) -> None:
     done = export_tables(files, Path(out) if out else base / "export", fmt, wanted)
     for topic, (path, rows) in sorted(done.items()):
         click.echo(f"{topic:<20} {rows:>9} rows -> {path}")
+
+
+@log.command("compare")
+@click.argument("run_a")
+@click.argument("run_b")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@handle_errors
+def compare_cmd(run_a: str, run_b: str, as_json: bool) -> None:
+    """Two runs side by side, metric by metric (the `summary` figures): A, B, B - A and the
+    relative change."""
+    from roburoc_driver.analysis.logsummary import compare, summarize
+
+    a, b = summarize(run_a), summarize(run_b)
+    rows = compare(a, b, SUMMARY_KEYS)
+    if as_json:
+        print_json({"a": run_a, "b": run_b, "metrics": rows})
+        return
+    click.echo(f"A: {run_a}\nB: {run_b}")
+    for s, name in ((a, "A"), (b, "B")):
+        for f in s["truncated"]:
+            click.echo(f"  {name} {f}: {s['files'][f]}")
+    click.echo(f"{'metric':>24} {'A':>12} {'B':>12} {'B - A':>12} {'change':>8}")
+    for r in rows:
+        diff = _fmt(r["diff"]) if r["diff"] is not None else ""
+        rel = f"{100 * r['rel']:+.1f}%" if r["rel"] is not None else ""
+        click.echo(f"{r['metric']:>24} {_fmt(r['a']):>12} {_fmt(r['b']):>12} {diff:>12} {rel:>8}")
+
+
+@log.command("plot")
+@click.argument("run")
+@click.option("--out", metavar="DIR", default=None, help="Output directory (default RUN/plots).")
+@click.option(
+    "--path", "path_spec", metavar="SPEC", default=None, help="As in `summary`: the path."
+)
+@handle_errors
+def plot(run: str, out: str | None, path_spec: str | None) -> None:
+    """PNGs: path vs truth, lateral and heading error, wheel torques and speeds, traction
+    ratios |f_T|/f_N, loop lateness histogram, bus load over time."""
+    from pathlib import Path
+
+    from roburoc_driver.analysis.logplots import make_plots
+    from roburoc_driver.analysis.logsummary import load_run, run_path
+
+    st, truth, _ = load_run(run)
+    base = Path(run) if Path(run).is_dir() else Path(run).parent
+    name = Path(run).resolve().name
+    for f in make_plots(
+        st, truth, run_path(st, path_spec), Path(out) if out else base / "plots", name
+    ):
+        click.echo(str(f))

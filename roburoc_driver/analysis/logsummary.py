@@ -257,13 +257,25 @@ def bus_figures(st: DriverStats, bitrate: int = BITRATE) -> dict[str, Any]:
     }
 
 
-def summarize(target: str | FsPath, path_spec: str | None = None) -> dict[str, Any]:
-    """The summary of a run directory or one MCAP file (driver or emulator)."""
+def load_run(target: str | FsPath) -> tuple[DriverStats | None, Truth | None, str]:
+    """The driver pass and the truth of a run (the two files read side by side)."""
     drv, emu = run_files(target)
     with ProcessPoolExecutor(2) if drv and emu else _Inline() as pool:
         fut_truth = pool.submit(read_truth, emu) if emu else None
         st = read_driver(drv) if drv else None
         truth, truth_health = fut_truth.result() if fut_truth else (None, "")
+    return st, truth, truth_health
+
+
+def run_path(st: DriverStats | None, path_spec: str | None) -> paths.Path | None:
+    if path_spec:
+        return paths.parse_path(path_spec)
+    return reference_path(st.reference) if st is not None else None
+
+
+def summarize(target: str | FsPath, path_spec: str | None = None) -> dict[str, Any]:
+    """The summary of a run directory or one MCAP file (driver or emulator)."""
+    st, truth, truth_health = load_run(target)
     out: dict[str, Any] = {"run": str(target), "files": {}}
     if st is not None:
         out["files"]["driver.mcap"] = st.health
@@ -271,14 +283,28 @@ def summarize(target: str | FsPath, path_spec: str | None = None) -> dict[str, A
         out["loop_lateness_percentiles_ms"] = {k: out[k] for k in out if k.startswith("lateness_")}
     if truth is not None:
         out["files"]["emulator.mcap"] = truth_health
-        path = paths.parse_path(path_spec) if path_spec else None
-        if path is None and st is not None:
-            path = reference_path(st.reference)
+        path = run_path(st, path_spec)
         out["path"] = path.spec if path is not None else None
         if path is not None:
             out |= tracking_metrics(truth, path)
     out["truncated"] = [k for k, v in out["files"].items() if v.startswith("TRUNCATED")]
     return out
+
+
+def compare(a: dict[str, Any], b: dict[str, Any], keys: tuple[str, ...]) -> list[dict]:
+    """Metric by metric: A, B, B - A and (B - A) / |A| where both are numbers."""
+    rows = []
+    for k in keys:
+        va, vb = a.get(k), b.get(k)
+        if va is None and vb is None:
+            continue
+        row: dict[str, Any] = {"metric": k, "a": va, "b": vb, "diff": None, "rel": None}
+        if all(isinstance(v, int | float) and not isinstance(v, bool) for v in (va, vb)):
+            d = float(vb) - float(va)
+            row["diff"] = d
+            row["rel"] = d / abs(va) if va and math.isfinite(va) else None
+        rows.append(row)
+    return rows
 
 
 class _Inline:
