@@ -17,14 +17,11 @@ from roburoc_driver.model.terrain import parse_scene
 from roburoc_driver.planning.paths import parse_path
 
 
-def test_optimal_controller_crosses_a_modest_step_by_ground_truth(
-    bus_spec, start_emulator, tmp_path
-):
-    params = load_params()
-    height = 0.3 * params.geometry.wheel_radius
-    spec = f"step:height={height:.4f},x=2,mu=0.8"
+def _cross_step(params, run_params, bus_spec, start_emulator, tmp_path):
+    """The optimal controller over a 0.3 r step at mu 0.8 in lockstep; 3 m ends just past
+    the crossing (rear wheel over the edge at x ~ 2.65 m): a short run."""
+    spec = f"step:height={0.3 * params.geometry.wheel_radius:.4f},x=2,mu=0.8"
     emu = start_emulator(bus_spec, "--clock", "lockstep", "--scene", spec)
-    # 3 m ends just past the crossing (rear wheel over the edge at x ~ 2.65 m): a short run.
     cfg = RunConfig(
         parse_path("line:length=3"),
         "optimal",
@@ -33,8 +30,16 @@ def test_optimal_controller_crosses_a_modest_step_by_ground_truth(
         clock="lockstep",
         scene=parse_scene(spec),
     )
-    result = run_driver(params, bus_spec, cfg, str(tmp_path / "driver.mcap"), lambda m: None)
+    result = run_driver(run_params, bus_spec, cfg, str(tmp_path / "driver.mcap"), lambda m: None)
     emu.stop()  # closes the emulator's log cleanly
+    return result
+
+
+def test_optimal_controller_crosses_a_modest_step_by_ground_truth(
+    bus_spec, start_emulator, tmp_path
+):
+    params = load_params()
+    result = _cross_step(params, params, bus_spec, start_emulator, tmp_path)
     assert not result.safe_stops, result.safe_stops
     truth = load_truth(tmp_path / "emulator.mcap")
     m = crossing_metrics(
@@ -53,18 +58,7 @@ def test_optimal_controller_commands_stay_within_the_torque_limit_by_the_driver_
     peak = 20.0  # N m, a sixth of the real drive's: the crossing needs the whole of it
     weak = dataclasses.replace(params, drive=dataclasses.replace(params.drive, peak_torque=peak))
     limit = crossing_params(weak).torque_margin * peak
-    spec = f"step:height={0.3 * params.geometry.wheel_radius:.4f},x=2,mu=0.8"
-    emu = start_emulator(bus_spec, "--clock", "lockstep", "--scene", spec)
-    cfg = RunConfig(
-        parse_path("line:length=3"),
-        "optimal",
-        speed=0.3,
-        duration=15.0,
-        clock="lockstep",
-        scene=parse_scene(spec),
-    )
-    run_driver(weak, bus_spec, cfg, str(tmp_path / "driver.mcap"), lambda m: None)
-    emu.stop()
+    _cross_step(params, weak, bus_spec, start_emulator, tmp_path)
     wheels = np.array(
         [m["wheels"] for _, _, m in read_messages(tmp_path / "driver.mcap", {"/driver/command"})]
     )
