@@ -14,22 +14,25 @@ forces (hence torques ``tau = J^T f``) small.
 Convention: ``f`` stacks each contact's forces in its own contact frame, contact after contact,
 tangential first: planar ``(f_T, f_N)``, spatial ``(f_T1, f_T2, f_N)``; ``G f = g``.
 
-Wheel torque limits (``f_t_max``, the per-contact bound on ``|f_T|`` = torque limit / r) enter
-*both* solvers as the same extra barrier term, so the problem solved is
+Actuator limits are hard linear constraints.  A wheel's torque makes only its longitudinal
+tangential force (``tau_i = r f_T1,i``; planar ``r f_T,i``), so ``f_t_max`` (one bound per
+contact, or one for all) means ``|f_T1,i| <= c_i`` (planar ``|f_T,i| <= c_i``); lateral forces
+stay bounded by the friction cone alone.  ``limits=(L, b)`` states any other such limit,
+``|L f| <= b`` row by row: a wheel touching the ground at two contacts (the foot of a face) is
+limited on the sum its torque makes, ``|(J^T f)_i| <= tau_max,i``.  The objective is Psi
+itself: where no limit binds the answer is the unconstrained optimum, where one binds it is
+the optimum on that limit (both solvers solve the same problem).
 
-    Psi_lim(f) = Psi(f) - sum_i log(1 - |f_T,i|^2 / f_t_max,i^2),
+Verdicts (``ForceSolution.status``): "optimal"; "infeasible" (no ``f`` with ``G f = g``
+strictly inside every cone and within the limits; the fast solver's phase I calls a best
+margin below ``1e-10`` of the force scale infeasible); "unbounded" (internal forces can grow
+without limit while Psi falls: a direction ``v`` in the null space of ``G`` with ``v_T = 0``,
+``v_N >= 0`` when ``w > 0``, any direction in the cones when ``w = 0``; confirmed by a linear
+program); "iteration_limit" (the fast solver's Newton budget ran out: no verdict).
 
-which is 0 with zero gradient at ``f_T = 0`` and infinite at the limit: the limit is respected
-strictly, and a limit far from the optimum changes it only slightly (curvature ``2/f_t_max^2``
-added to the ``2 w^2`` of the quadratic term).  With ``f_t_max=None`` the term is absent.
-
-Infeasible means: no ``f`` with ``G f = g`` strictly inside every cone (and disc).  The fast
-solver decides it with a phase I barrier method and calls margins below ``1e-9`` of the force
-scale infeasible; the reference with Clarabel (and a margin SOCP when Clarabel stalls).
-
-Two solvers: ``"fast"`` (``forces_fast``: null-space Newton, for the loop) and
-``"reference"`` (``forces_reference``: cvxpy + Clarabel, to check it).  Both report the
-objective as ``Psi_lim`` evaluated by :func:`contact_objective` at their own answer.
+Two solvers: ``"fast"`` (``forces_fast``/``forces_kernel``: compiled null-space Newton with an
+active set for the limits, for the loop) and ``"reference"`` (``forces_reference``: cvxpy +
+Clarabel, to check it).  Both report the objective as Psi evaluated at their own answer.
 """
 
 from __future__ import annotations
@@ -44,22 +47,26 @@ import numpy as np
 from roburoc_driver.errors import RoburocError
 from roburoc_driver.solvers import forces_fast, forces_reference
 
-Status = Literal["optimal", "infeasible"]
+Status = Literal["optimal", "infeasible", "unbounded", "iteration_limit"]
 
 
 class ForceDistributionError(RoburocError):
-    """The problem has no optimum although it is feasible: Psi is unbounded below (some force
-    can grow without limit inside the cones, i.e. ``G`` carries no load), or the reference
-    solver failed.  A modelling error, not a state of the robot."""
+    """The reference solver failed on a problem (a numerical failure of Clarabel), or the
+    modelling input is unusable.  Not a state of the robot: infeasible, unbounded and an
+    exhausted iteration budget are statuses, never this error."""
 
 
 @dataclass(frozen=True)
 class ForceSolution:
     """Answer of :func:`optimal_contact_forces`.
 
-    ``f`` is finite in every case: the optimum, or zeros when ``status == "infeasible"``
-    (then ``objective`` is ``inf``).  ``iterations`` counts Newton steps (fast) or interior
-    point iterations (reference); ``solve_time_s`` is wall time inside the call.
+    ``f`` is finite in every case: the optimum, or zeros when the status is not "optimal"
+    (``objective`` is then ``inf``, or ``-inf`` for "unbounded").  ``limit_multipliers`` has
+    one signed multiplier per limit row (``f_t_max`` rows first, then ``limits``): positive
+    at ``L_j f = b_j``, negative at ``L_j f = -b_j``, 0 where the limit is slack, such that
+    ``grad Psi + L^T lambda`` lies in the row space of ``G`` (KKT).  ``iterations`` counts
+    Newton steps (fast) or interior point iterations (reference); ``solve_time_s`` is wall
+    time inside the call.
     """
 
     f: np.ndarray
@@ -67,28 +74,18 @@ class ForceSolution:
     objective: float
     iterations: int
     solve_time_s: float
+    limit_multipliers: np.ndarray
 
     @property
     def ok(self) -> bool:
         return self.status == "optimal"
 
 
-def contact_objective(
-    f: np.ndarray,
-    mu: float,
-    w: float,
-    *,
-    spatial: bool = False,
-    f_t_max: float | np.ndarray | None = None,
-) -> float:
-    """Psi (with the torque-limit term when ``f_t_max`` is given); ``inf`` outside the cones."""
+def contact_objective(f: np.ndarray, mu: float, w: float, *, spatial: bool = False) -> float:
+    """Psi at ``f``; ``inf`` outside the cones."""
     d = 3 if spatial else 2
     fl = np.asarray(f, dtype=float).reshape(-1).tolist()
-    return _psi(fl, d, float(mu), float(w), _limits(f_t_max, len(fl) // d))
-
-
-def _psi(fl: list[float], d: int, mu: float, w: float, c: list[float] | None) -> float:
-    w2, mu2, log = w * w, mu * mu, math.log
+    w2, mu2, log = float(w) ** 2, float(mu) ** 2, math.log
     total = 0.0
     for i in range(len(fl) // d):
         b = i * d
@@ -97,11 +94,6 @@ def _psi(fl: list[float], d: int, mu: float, w: float, c: list[float] | None) ->
         if not (n > 0.0 and mu2 * n * n > tt):
             return math.inf
         total += w2 * tt - log(mu2 * n * n - tt)
-        if c is not None:
-            ci = c[i]
-            if not tt < ci * ci:
-                return math.inf
-            total -= math.log1p(-tt / (ci * ci))
     return total
 
 
@@ -115,67 +107,85 @@ def optimal_contact_forces(
     solver: str = "fast",
     warm_start: np.ndarray | None = None,
     f_t_max: float | np.ndarray | None = None,
+    limits: tuple[np.ndarray, np.ndarray] | None = None,
+    max_iter: int | None = None,
 ) -> ForceSolution:
-    """Contact forces minimising Psi subject to ``G f = g`` (see the module docstring).
+    """Contact forces minimising Psi subject to ``G f = g`` and the limits (module docstring).
 
     ``mu`` is the friction coefficient (``mu <= 0`` leaves no open cone: infeasible), ``w``
     the weight of the tangential forces (1/N).  ``warm_start`` (fast solver only) is a force
     vector near the answer, typically the previous tick's; it need not satisfy ``G f = g``
-    nor lie inside the cones (a malformed or non-finite one is ignored).  ``f_t_max`` is a
-    scalar or one bound per contact.  Raises ``ValueError`` on malformed input (shapes,
-    non-finite numbers); an infeasible problem is a status, not an error.
+    nor lie inside the cones (a malformed or non-finite one is ignored).  ``f_t_max``: a
+    positive scalar or one per contact, ``|f_T1,i| <= c_i``; ``limits=(L, b)``: ``|L f| <= b``
+    with ``b > 0``.  ``max_iter`` overrides ``forces_fast.MAX_ITER``.  Raises ``ValueError`` on
+    malformed input (shapes, non-finite numbers), ``ForceDistributionError`` when the
+    reference solver fails; every verdict on the problem itself is a status.
     """
     t0 = time.perf_counter()
     d = 3 if spatial else 2
-    G = np.asarray(G, dtype=float)
-    g = np.asarray(g, dtype=float).reshape(-1)
+    G = np.ascontiguousarray(G, dtype=float)
+    g = np.ascontiguousarray(g, dtype=float).reshape(-1)
     if G.ndim != 2 or G.shape[0] != g.shape[0] or G.shape[1] % d or G.shape[1] == 0:
         raise ValueError(f"G must be m x {d}k with g of length m, got {G.shape} and {g.shape}")
     mu, w = float(mu), float(w)
-    if not (math.isfinite(mu) and math.isfinite(w)):
-        raise ValueError("mu and w must be finite")
     n = G.shape[1]
-    c = _limits(f_t_max, n // d)
+    if not (math.isfinite(mu) and math.isfinite(w) and np.isfinite(G).all()):
+        raise ValueError("G, mu and w must be finite")
+    if not np.isfinite(g).all():
+        raise ValueError("g must be finite")
+    L, b = _limit_rows(f_t_max, limits, n, d)
     if solver == "fast":
         ws = None
         if warm_start is not None:
-            ws = np.asarray(warm_start, dtype=float).reshape(-1)
+            ws = np.ascontiguousarray(warm_start, dtype=float).reshape(-1)
             ws = ws if ws.shape == (n,) else None
-        f, iters, converged = forces_fast.solve(G, g, mu, w, d, ws, c)  # checks G, g finite
-        if not converged:
-            raise ForceDistributionError(
-                f"Newton did not converge in {iters} steps: "
-                "Psi unbounded below? (G must carry the load)"
-            )
-        value = math.nan
+        status, f, iters, psi, lam = forces_fast.solve(G, g, mu, w, d, ws, L, b, max_iter)
     elif solver == "reference":
-        if not (np.all(np.isfinite(G)) and np.all(np.isfinite(g))):
-            raise ValueError("G and g must be finite")
         try:
-            f, iters, value = forces_reference.solve(
-                G, g, mu, w, d, None if c is None else np.array(c)
-            )
+            status, f, iters, psi = forces_reference.solve(G, g, mu, w, d, L, b)
         except forces_reference.ReferenceSolverError as exc:
             raise ForceDistributionError(str(exc)) from None
+        lam = np.zeros(L.shape[0])
+        if f is None:
+            f = np.zeros(n)
+        else:
+            exact = contact_objective(f, mu, w, spatial=spatial)
+            psi = exact if math.isfinite(exact) else psi  # a rounding error outside a cone
     else:
         raise ValueError(f"solver must be 'fast' or 'reference', got {solver!r}")
-    if f is None:
-        return ForceSolution(np.zeros(n), "infeasible", math.inf, iters, time.perf_counter() - t0)
-    psi = _psi(f.tolist(), d, mu, w, c)
-    if not math.isfinite(psi):  # reference answer a rounding error outside a cone
-        psi = value
-    return ForceSolution(f, "optimal", psi, iters, time.perf_counter() - t0)
+    return ForceSolution(f, status, psi, iters, time.perf_counter() - t0, lam)
 
 
-def _limits(f_t_max: float | np.ndarray | None, k: int) -> list[float] | None:
-    """Per-contact bounds on |f_T| as a list, or None."""
+_SELECT: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _limit_rows(
+    f_t_max: float | np.ndarray | None,
+    limits: tuple[np.ndarray, np.ndarray] | None,
+    n: int,
+    d: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(L, b)`` of all limits, C-contiguous float64 (no rows when there are none)."""
+    k = n // d
     if f_t_max is None:
-        return None
-    if isinstance(f_t_max, int | float):
-        c = [float(f_t_max)] * k
+        L, b = _SELECT.get((0, n)), None
+        if L is None:
+            L = _SELECT[(0, n)] = np.zeros((0, n))
+        b = np.zeros(0)
     else:
-        c = np.asarray(f_t_max, dtype=float).reshape(-1).tolist()
-        c = c * k if len(c) == 1 else c
-    if len(c) != k or not (math.isfinite(sum(c)) and min(c) > 0.0):
-        raise ValueError(f"f_t_max must be positive and finite, one or {k} values: {f_t_max!r}")
-    return c
+        b = np.asarray(f_t_max, dtype=float).reshape(-1)
+        b = np.full(k, b[0]) if b.shape == (1,) else b
+        if b.shape != (k,) or not (np.isfinite(b).all() and (b > 0.0).all()):
+            raise ValueError(f"f_t_max must be positive and finite, one or {k} values: {f_t_max!r}")
+        L = _SELECT.get((d, n))
+        if L is None:
+            L = _SELECT[(d, n)] = np.eye(n)[0::d].copy()
+    if limits is not None:
+        L2 = np.asarray(limits[0], dtype=float)
+        b2 = np.asarray(limits[1], dtype=float).reshape(-1)
+        if L2.ndim != 2 or L2.shape[1] != n or b2.shape != (L2.shape[0],):
+            raise ValueError(f"limits must be (L, b) with L of shape (l, {n}) and b of length l")
+        if not (np.isfinite(L2).all() and np.isfinite(b2).all() and (b2 > 0.0).all()):
+            raise ValueError("limits must be finite with b > 0")
+        L, b = np.vstack([L, L2]), np.concatenate([b, b2])
+    return L, b

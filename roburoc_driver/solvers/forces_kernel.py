@@ -1,0 +1,751 @@
+"""Compiled core of the fast contact-force solver (``forces_fast`` is its Python face).
+
+Everything here is ``numba.njit(cache=True)`` on float64 arrays, so one call of :func:`solve`
+runs without the interpreter.  The method, in the solver's scaled units (forces divided by
+``S = |f0| / sqrt(k)``, ``f0`` the least-norm solution of ``G f = g``, so a typical force is
+1 whatever the load; ``Psi(f) = Psi_S(f / S) - 2 k log S`` with ``w -> w S``):
+
+* ``G f = g`` is eliminated with a Householder QR of ``G^T`` (rows equilibrated, columns
+  pivoted, so any scaling of the moment rows and redundant rows are harmless):
+  ``f = f0 + N z``, ``N`` an orthonormal null-space basis;
+* the reduced Newton matrix ``N^T H N`` is assembled from the analytic d x d block Hessian of
+  each contact's barrier ``-log(mu^2 f_N^2 - |f_T|^2)`` plus ``2 w^2`` on its tangential
+  entries, and factored with a plain Cholesky;
+* limits ``|L_j f| <= b_j`` are hard: a primal active-set method keeps the limits at their
+  bound as equality rows of the Newton step (KKT system by its Schur complement, which also
+  gives the multipliers), a step stops at the first limit it would cross (that limit joins the
+  working set), and a converged face whose multiplier signs are wrong drops the most negative.
+  Psi decreases monotonically along the whole path (backtracking Armijo search, points outside
+  a cone have Psi = inf), and the answer satisfies the KKT conditions of the exact problem;
+* a strictly feasible start: the warm start (projected on ``G f = g`` and on the limits it
+  touches), the least-norm solution, or the projection of "every normal force = S"; else a
+  phase I barrier method on ``min s`` with every cone axis and limit shifted by ``s``.  A
+  centred point with ``s - 2 nu / tau > 0`` certifies infeasibility, as does a gap ``nu / tau``
+  below ``1e-10`` with ``s >= 0`` (no margin worth the name);
+* forces beyond ``1e9 S`` mean the iterates run away: the verdict ``RUNAWAY`` is passed up to
+  be confirmed as "unbounded" by a linear program (``forces_fast``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+OPTIMAL, INFEASIBLE, RUNAWAY, ITERATION_LIMIT = 0, 1, 2, 3
+
+DEC_TOL = 1e-13  # squared Newton decrement ending a face's iteration (Psi - Psi* ~ DEC_TOL / 2)
+QUAD_REGION = 1e-9  # squared decrement below which a full step is taken without Armijo test
+ARMIJO = 0.01
+RUNAWAY_SCALE = 1e9  # |f| / S beyond which the iterates are running away
+MULT_TOL = 1e-9  # multipliers above -MULT_TOL * (1 + max |lambda|) count as non-negative
+RANK_TOL = 1e-12  # pivot below which (rows unit length) G is taken as rank deficient
+CENTRED = 1e-6  # phase I: squared decrement of a centred point
+PH1_GAP = 1e-10  # phase I: gap nu / tau below which no margin is left
+T_STEP = 10.0  # growth of the quadratic term's weight along the cold-start path
+NU_END = 1e-4  # weight of the limits' barrier where the cold-start path hands over
+
+
+@numba.njit(cache=True)
+def _nullspace(G, g, Q, f0):
+    """Q (n x n, orthonormal: columns rank.. span null(G)) and f0, the least-norm solution of
+    G f = g.  Returns the rank, or -1 when G f = g has no solution."""
+    m, n = G.shape
+    A = np.zeros((n, m))
+    gg = np.empty(m)
+    for j in range(m):
+        s = 0.0
+        for i in range(n):
+            s += G[j, i] * G[j, i]
+        s = math.sqrt(s)
+        gg[j] = g[j] / s if s > 0.0 else g[j]
+        if s > 0.0:
+            for i in range(n):
+                A[i, j] = G[j, i] / s
+    Q[:, :] = 0.0
+    for i in range(n):
+        Q[i, i] = 1.0
+    v = np.empty(n)
+    r = 0
+    for c in range(min(n, m)):
+        best, jb = -1.0, c
+        for j in range(c, m):
+            s = 0.0
+            for i in range(c, n):
+                s += A[i, j] * A[i, j]
+            if s > best:
+                best, jb = s, j
+        if best <= RANK_TOL * RANK_TOL * n:
+            break
+        if jb != c:
+            for i in range(n):
+                A[i, c], A[i, jb] = A[i, jb], A[i, c]
+            gg[c], gg[jb] = gg[jb], gg[c]
+        nrm = math.sqrt(best)
+        alpha = -nrm if A[c, c] >= 0.0 else nrm
+        vv = 0.0
+        for i in range(c, n):
+            v[i] = A[i, c]
+        v[c] -= alpha
+        for i in range(c, n):
+            vv += v[i] * v[i]
+        if vv > 0.0:
+            for j in range(c, m):
+                t = 0.0
+                for i in range(c, n):
+                    t += v[i] * A[i, j]
+                t *= 2.0 / vv
+                for i in range(c, n):
+                    A[i, j] -= t * v[i]
+            for i in range(n):
+                t = 0.0
+                for l in range(c, n):
+                    t += Q[i, l] * v[l]
+                t *= 2.0 / vv
+                for l in range(c, n):
+                    Q[i, l] -= t * v[l]
+        r += 1
+    return _particular(A, gg, Q, f0, r)
+
+
+@numba.njit(cache=True)
+def _particular(R, gg, Q, f0, r):
+    """f0 = Q[:, :r] y with R^T y = gg (forward substitution); -1 if the rest is inconsistent."""
+    n, m = R.shape
+    y = np.zeros(n)
+    for i in range(r):
+        t = gg[i]
+        for l in range(i):
+            t -= R[l, i] * y[l]
+        y[i] = t / R[i, i]
+    ynorm, gmax = 0.0, 0.0
+    for i in range(r):
+        ynorm += y[i] * y[i]
+    for j in range(m):
+        gmax = max(gmax, abs(gg[j]))
+    ynorm = math.sqrt(ynorm)
+    for j in range(r, m):
+        t = gg[j]
+        for l in range(r):
+            t -= R[l, j] * y[l]
+        if not abs(t) <= 1e-9 * max(gmax, ynorm):
+            return -1
+    for i in range(n):
+        t = 0.0
+        for l in range(r):
+            t += Q[i, l] * y[l]
+        f0[i] = t
+    return r
+
+
+@numba.njit(cache=True)
+def psi(f, d, mu, w2, s):
+    """Sum over contacts of ``w2 |f_T|^2 - log((mu f_N + s)^2 - |f_T|^2)``; inf outside."""
+    k = f.shape[0] // d
+    total = 0.0
+    for i in range(k):
+        o = i * d
+        u = mu * f[o + d - 1] + s
+        tt = 0.0
+        for a in range(d - 1):
+            tt += f[o + a] * f[o + a]
+        D = u * u - tt
+        if not (u > 0.0 and D > 0.0):
+            return np.inf
+        total += w2 * tt - math.log(D)
+    return total
+
+
+@numba.njit(cache=True)
+def _limit_barrier(Lf, s, b):
+    """Phase I: ``-sum log(b + s - Lf) + log(b + s + Lf)``; inf outside."""
+    total = 0.0
+    for j in range(b.shape[0]):
+        e1, e2 = b[j] + s - Lf[j], b[j] + s + Lf[j]
+        if not (e1 > 0.0 and e2 > 0.0):
+            return np.inf
+        total -= math.log(e1) + math.log(e2)
+    return total
+
+
+@numba.njit(cache=True)
+def _assemble(f, s, q, B, d, mu, w2, H, grad, Hl, gl, M):
+    """Gradient and Hessian (upper triangle) over y = (z[, s]) of ``psi(f, d, mu, w2, s)``.
+
+    ``B`` is N with the normal rows times mu: the Jacobian of contact i's cone point
+    ``(f_T, mu f_N + s)``; with ``q = p + 1`` the last variable is the axis shift s."""
+    n, p = B.shape
+    k = n // d
+    for r in range(q):
+        grad[r] = 0.0
+        for c in range(q):
+            H[r, c] = 0.0
+    for i in range(k):
+        o = i * d
+        u = mu * f[o + d - 1] + s
+        tt = 0.0
+        for a in range(d - 1):
+            tt += f[o + a] * f[o + a]
+        iD = 1.0 / (u * u - tt)
+        iD2 = 4.0 * iD * iD
+        for a in range(d - 1):
+            ta = f[o + a]
+            gl[a] = 2.0 * ta * (iD + w2)
+            for c in range(d - 1):
+                Hl[a, c] = iD2 * ta * f[o + c]
+            Hl[a, a] += 2.0 * (iD + w2)
+            Hl[a, d - 1] = -iD2 * u * ta
+            Hl[d - 1, a] = Hl[a, d - 1]
+        gl[d - 1] = -2.0 * u * iD
+        Hl[d - 1, d - 1] = iD2 * u * u - 2.0 * iD
+        for a in range(d):
+            for c in range(p):
+                t = 0.0
+                for e in range(d):
+                    t += Hl[a, e] * B[o + e, c]
+                M[a, c] = t
+            if q > p:
+                M[a, p] = Hl[a, d - 1]
+        for r in range(p):
+            for c in range(r, q):
+                t = 0.0
+                for a in range(d):
+                    t += B[o + a, r] * M[a, c]
+                H[r, c] += t
+            t = 0.0
+            for a in range(d):
+                t += B[o + a, r] * gl[a]
+            grad[r] += t
+        if q > p:
+            H[p, p] += M[d - 1, p]
+            grad[p] += gl[d - 1]
+
+
+@numba.njit(cache=True)
+def _assemble_limits(Lf, s, LN, b, nu, q, H, grad):
+    """Add ``nu`` times the limit barriers' gradient and Hessian (upper triangle) over
+    y = (z[, s]); with ``q = p + 1`` (phase I) the limits are widened by s."""
+    p = LN.shape[1]
+    for j in range(b.shape[0]):
+        for sg in (-1.0, 1.0):
+            e = b[j] + s + sg * Lf[j]  # e = b + s + sg L f; de/dz = sg LN_j, de/ds = 1
+            ie, ie2 = nu / e, nu / (e * e)
+            for r in range(p):
+                grad[r] -= sg * LN[j, r] * ie
+                for c in range(r, p):
+                    H[r, c] += LN[j, r] * LN[j, c] * ie2
+                if q > p:
+                    H[r, p] += sg * LN[j, r] * ie2
+            if q > p:
+                grad[p] -= ie
+                H[p, p] += ie2
+
+
+@numba.njit(cache=True)
+def _cholesky(A, q):
+    """In place lower Cholesky factor of the upper triangle of A[:q, :q]; False if not PD."""
+    for j in range(q):
+        t = A[j, j]
+        for l in range(j):
+            t -= A[j, l] * A[j, l]
+        if not t > 0.0:
+            return False
+        djj = math.sqrt(t)
+        A[j, j] = djj
+        for i in range(j + 1, q):
+            t = A[j, i]
+            for l in range(j):
+                t -= A[i, l] * A[j, l]
+            A[i, j] = t / djj
+    return True
+
+
+@numba.njit(cache=True)
+def _chol_solve(C, q, rhs, out):
+    """out = (C C^T)^-1 rhs with C the lower factor in C[:q, :q]."""
+    for i in range(q):
+        t = rhs[i]
+        for l in range(i):
+            t -= C[i, l] * out[l]
+        out[i] = t / C[i, i]
+    for i in range(q - 1, -1, -1):
+        t = out[i]
+        for l in range(i + 1, q):
+            t -= C[l, i] * out[l]
+        out[i] = t / C[i, i]
+
+
+@numba.njit(cache=True)
+def _direction(H, grad, q, A, na, C, dz, lam, Y, h, Sm, rhs):
+    """Newton step on the face ``A dz = 0`` (first ``na`` rows of A) with its multipliers:
+    ``H dz + A^T lam = -grad``, by the Schur complement ``A H^-1 A^T``.  Returns the squared
+    decrement ``-grad . dz``, or -1.0 when a factorisation fails."""
+    for r in range(q):
+        for c in range(r, q):
+            C[r, c] = H[r, c]
+    if not _cholesky(C, q):
+        return -1.0
+    _chol_solve(C, q, grad, h)
+    for r in range(q):
+        dz[r] = -h[r]
+    if na > 0:
+        for j in range(na):
+            _chol_solve(C, q, A[j], Y[j])
+        for i in range(na):
+            for j in range(i, na):
+                t = 0.0
+                for r in range(q):
+                    t += A[i, r] * Y[j, r]
+                Sm[i, j] = t
+            t = 0.0
+            for r in range(q):
+                t -= A[i, r] * h[r]
+            rhs[i] = t
+        if not _cholesky(Sm, na):
+            return -1.0
+        _chol_solve(Sm, na, rhs, lam)
+        for j in range(na):
+            for r in range(q):
+                dz[r] -= Y[j, r] * lam[j]
+    dec = 0.0
+    for r in range(q):
+        dec -= grad[r] * dz[r]
+    return max(dec, 0.0)
+
+
+@numba.njit(cache=True)
+def _blocking(f, df, Ln, bn, inW, amax):
+    """Largest step <= amax along df keeping ``|Ln f| <= bn`` for the limits outside the
+    working set: ``(step, limit, sign)``, limit -1 when none blocks."""
+    jb, sb = -1, 0.0
+    n = f.shape[0]
+    for j in range(bn.shape[0]):
+        if inW[j]:
+            continue
+        v, r = 0.0, 0.0
+        for i in range(n):
+            v += Ln[j, i] * f[i]
+            r += Ln[j, i] * df[i]
+        if r > 0.0 and v + amax * r > bn[j]:
+            amax, jb, sb = max((bn[j] - v) / r, 0.0), j, 1.0
+        elif r < 0.0 and v + amax * r < -bn[j]:
+            amax, jb, sb = max((-bn[j] - v) / r, 0.0), j, -1.0
+    return amax, jb, sb
+
+
+@numba.njit(cache=True)
+def _limits_value(f, Ln, bn):
+    """``-sum log(b - Ln f) + log(b + Ln f)`` (the limits' barrier); inf outside."""
+    total = 0.0
+    for j in range(bn.shape[0]):
+        v = 0.0
+        for i in range(f.shape[0]):
+            v += Ln[j, i] * f[i]
+        e1, e2 = bn[j] - v, bn[j] + v
+        if not (e1 > 0.0 and e2 > 0.0):
+            return np.inf
+        total -= math.log(e1) + math.log(e2)
+    return total
+
+
+@numba.njit(cache=True)
+def _value(f, d, mu, w2, Ln, bn, nu):
+    """Phase II objective: psi, plus ``nu`` times the limits' barrier when ``nu > 0``."""
+    v = psi(f, d, mu, w2, 0.0)
+    if nu > 0.0 and v < np.inf:
+        v += nu * _limits_value(f, Ln, bn)
+    return v
+
+
+@numba.njit(cache=True)
+def _line_search(f, df, alpha, val, dec, d, mu, w2, ft, Ln, bn, nu):
+    """Backtracking from ``alpha`` until ``_value(f + a df)`` is finite and, outside the
+    quadratic region, Armijo's decrease holds.  Returns ``(a, value)``; a = 0 when nothing
+    is accepted."""
+    quad = dec < QUAD_REGION
+    for _ in range(60):
+        for i in range(f.shape[0]):
+            ft[i] = f[i] + alpha * df[i]
+        v = _value(ft, d, mu, w2, Ln, bn, nu)
+        if v < np.inf and (quad or v <= val - ARMIJO * alpha * dec):
+            return alpha, v
+        alpha *= 0.5
+    return 0.0, val
+
+
+@numba.njit(cache=True)
+def _worst_multiplier(lam, na):
+    """Index of the most negative multiplier beyond tolerance, or -1 (KKT signs hold)."""
+    big = 0.0
+    for j in range(na):
+        big = max(big, abs(lam[j]))
+    jmin, low = -1, -MULT_TOL * (1.0 + big)
+    for j in range(na):
+        if lam[j] < low:
+            jmin, low = j, lam[j]
+    return jmin
+
+
+@numba.njit(cache=True)
+def _drop(W, Wsg, inW, na, j):
+    inW[W[j]] = False
+    for i in range(j, na - 1):
+        W[i], Wsg[i] = W[i + 1], Wsg[i + 1]
+    return na - 1
+
+
+@numba.njit(cache=True)
+def _phase2(z, f, N, B, Ln, LN, bn, face, d, mu, w2, t, max_iter, iters, wk):
+    """Active-set Newton from a feasible (z, f) with working set ``face = (W, Wsg, inW, na)``.
+
+    When ``t < 1`` (a cold start) it first follows a path, each stage centred loosely: the
+    weight of the quadratic term grows from ``t w2`` to ``w2`` (factor ``T_STEP``; a heavy
+    ``w S`` makes damped Newton crawl along a cone's boundary otherwise), with the limits as
+    a log barrier of weight 1, whose weight then falls to ``NU_END``.  The active set starts
+    from there, close to the optimum, so that no limit it adds needs dropping far from it.
+    Returns ``(status, iterations, na)``; on OPTIMAL ``wk[4]`` holds the multipliers."""
+    W, Wsg, inW, na = face
+    nu = 1.0 if (t < 1.0 and bn.shape[0] > 0) else 0.0
+    while t < 1.0 or nu > NU_END:
+        status, iters, na = _center(
+            z, f, N, B, Ln, LN, bn, (W, Wsg, inW, na), d, mu, w2 * t, nu, max_iter, iters, wk
+        )
+        if status != OPTIMAL:
+            return status, iters, na
+        if t < 1.0:
+            t = min(1.0, t * T_STEP)
+        else:
+            nu *= 0.1
+    return _center(z, f, N, B, Ln, LN, bn, (W, Wsg, inW, na), d, mu, w2, 0.0, max_iter, iters, wk)
+
+
+@numba.njit(cache=True)
+def _center(z, f, N, B, Ln, LN, bn, face, d, mu, w2, nu, max_iter, iters, wk):
+    """Newton on ``psi(., w2)``: with ``nu = 0`` and the active set to KKT; with ``nu > 0``
+    and the limits as a barrier of weight nu to a loosely centred point (squared decrement
+    below 0.25)."""
+    H, grad, C, dz, lam, Y, h, Sm, rhs, A, Hl, gl, M, df, ft = wk
+    W, Wsg, inW, na = face
+    n, p = N.shape
+    val = _value(f, d, mu, w2, Ln, bn, nu)
+    Lf = np.zeros(bn.shape[0])
+    while iters < max_iter:
+        _assemble(f, 0.0, p, B, d, mu, w2, H, grad, Hl, gl, M)
+        if nu > 0.0:
+            for j in range(bn.shape[0]):
+                Lf[j] = Ln[j] @ f
+            _assemble_limits(Lf, 0.0, LN, bn, nu, p, H, grad)
+        for j in range(na):
+            for r in range(p):
+                A[j, r] = Wsg[j] * LN[W[j], r]
+        dec = _direction(H, grad, p, A, na, C, dz, lam, Y, h, Sm, rhs)
+        if dec < 0.0:
+            return ITERATION_LIMIT, iters, na  # rounding broke a factorisation
+        if nu > 0.0 and dec < 0.25:
+            return OPTIMAL, iters, na
+        for i in range(n):
+            t = 0.0
+            for r in range(p):
+                t += N[i, r] * dz[r]
+            df[i] = t
+        amax, jb, sb = (1.0, -1, 0.0) if nu > 0.0 else _blocking(f, df, Ln, bn, inW, 1.0)
+        alpha, v = (
+            (0.0, val)
+            if amax == 0.0
+            else _line_search(f, df, amax, val, dec, d, mu, w2, ft, Ln, bn, nu)
+        )
+        iters += 1
+        if alpha > 0.0:
+            for i in range(n):
+                f[i] = ft[i]
+            for r in range(p):
+                z[r] += alpha * dz[r]
+            val = v
+        if jb >= 0 and alpha == amax:  # stopped at a limit: it joins the working set
+            W[na], Wsg[na], inW[jb] = jb, sb, True
+            na += 1
+            continue
+        if dec <= DEC_TOL or (alpha == 0.0 and dec < QUAD_REGION):
+            jmin = _worst_multiplier(lam, na)
+            if jmin < 0:
+                return OPTIMAL, iters, na
+            na = _drop(W, Wsg, inW, na, jmin)
+            continue
+        if alpha == 0.0:
+            return ITERATION_LIMIT, iters, na  # line search stalled away from the optimum
+        for i in range(n):
+            if abs(f[i]) > RUNAWAY_SCALE:
+                return RUNAWAY, iters, na
+    return ITERATION_LIMIT, iters, na
+
+
+@numba.njit(cache=True)
+def _ph1_value(f, s, Lf, tau, bn, d, mu):
+    return tau * s + psi(f, d, mu, 0.0, s) + _limit_barrier(Lf, s, bn)
+
+
+@numba.njit(cache=True)
+def _ph1_margin(f, Lf, bn, d, mu):
+    """Smallest s with every cone (axis shifted by s) and limit (widened by s) satisfied."""
+    k = f.shape[0] // d
+    s = -np.inf
+    for i in range(k):
+        o = i * d
+        tt = 0.0
+        for a in range(d - 1):
+            tt += f[o + a] * f[o + a]
+        s = max(s, math.sqrt(tt) - mu * f[o + d - 1])
+    for j in range(bn.shape[0]):
+        s = max(s, abs(Lf[j]) - bn[j])
+    return s
+
+
+@numba.njit(cache=True)
+def _phase1(z, f, N, B, Ln, LN, bn, d, mu, max_iter, iters, wk):
+    """Barrier method on ``min s``: a strictly feasible (z, f), or the verdict.
+    Returns ``(status, iterations)`` with OPTIMAL meaning "feasible point found"."""
+    H, grad, C, dz, lam, Y, h, Sm, rhs, A, Hl, gl, M, df, ft = wk
+    n, p = N.shape
+    q, nl = p + 1, bn.shape[0]
+    Lf, dLf, Lft = Ln @ f, np.zeros(nl), np.zeros(nl)
+    s = _ph1_margin(f, Lf, bn, d, mu)
+    s += abs(s) + 0.5
+    nu = 2.0 * (n // d + nl)
+    tau = nu / (abs(s) + 1.0)
+    val = _ph1_value(f, s, Lf, tau, bn, d, mu)
+    while iters < max_iter:
+        _assemble(f, s, q, B, d, mu, 0.0, H, grad, Hl, gl, M)
+        _assemble_limits(Lf, s, LN, bn, 1.0, q, H, grad)
+        grad[p] += tau
+        dec = _direction(H, grad, q, A, 0, C, dz, lam, Y, h, Sm, rhs)
+        if dec < 0.0:
+            return ITERATION_LIMIT, iters
+        if dec < CENTRED:  # centred: certify, or tighten
+            if s < 0.0:
+                return OPTIMAL, iters
+            if s - 2.0 * nu / tau > 0.0 or nu / tau < PH1_GAP:
+                return INFEASIBLE, iters
+            tau *= 20.0
+            val = _ph1_value(f, s, Lf, tau, bn, d, mu)
+            continue
+        for i in range(n):
+            t = 0.0
+            for r in range(p):
+                t += N[i, r] * dz[r]
+            df[i] = t
+        for j in range(nl):
+            t = 0.0
+            for r in range(p):
+                t += LN[j, r] * dz[r]
+            dLf[j] = t
+        alpha, v = 1.0, np.inf
+        for _ in range(60):
+            for i in range(n):
+                ft[i] = f[i] + alpha * df[i]
+            for j in range(nl):
+                Lft[j] = Lf[j] + alpha * dLf[j]
+            v = _ph1_value(ft, s + alpha * dz[p], Lft, tau, bn, d, mu)
+            if v <= val - ARMIJO * alpha * dec:
+                break
+            alpha *= 0.5
+        iters += 1
+        if not v < np.inf:
+            return ITERATION_LIMIT, iters
+        f[:], Lf[:], val = ft, Lft, v
+        s += alpha * dz[p]
+        for r in range(p):
+            z[r] += alpha * dz[r]
+        if s < 0.0 and (dec < 0.25 or s < -0.5):
+            return OPTIMAL, iters
+        if abs(s) > RUNAWAY_SCALE or np.max(np.abs(f)) > RUNAWAY_SCALE:
+            return RUNAWAY, iters
+    return ITERATION_LIMIT, iters
+
+
+@numba.njit(cache=True)
+def _admissible(f, Ln, bn, d, mu):
+    """Strictly inside every cone and within every limit (to rounding)."""
+    if not psi(f, d, mu, 0.0, 0.0) < np.inf:
+        return False
+    n = f.shape[0]
+    for j in range(bn.shape[0]):
+        v = 0.0
+        for i in range(n):
+            v += Ln[j, i] * f[i]
+        if abs(v) > bn[j] * (1.0 + 1e-12):
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def _set_point(z, f, f0, N, target):
+    """z = N^T (target - f0), f = f0 + N z: the projection of target on G f = g."""
+    n, p = N.shape
+    for r in range(p):
+        t = 0.0
+        for i in range(n):
+            t += N[i, r] * (target[i] - f0[i])
+        z[r] = t
+    for i in range(n):
+        t = f0[i]
+        for r in range(p):
+            t += N[i, r] * z[r]
+        f[i] = t
+
+
+@numba.njit(cache=True)
+def _guess_face(z, f, N, Ln, LN, bn, W, Wsg, inW, wk):
+    """Limits the warm start touches join the working set (independent rows only); (z, f)
+    moves the least distance onto them.  Returns the working set's size."""
+    dz, lam, Sm, rhs, A = wk[3], wk[4], wk[7], wk[8], wk[9]
+    n, p = N.shape
+    na = 0
+    for j in range(bn.shape[0]):
+        v = 0.0
+        for i in range(n):
+            v += Ln[j, i] * f[i]
+        if abs(v) < bn[j] * (1.0 - 1e-6) or na == p:
+            continue
+        sg = 1.0 if v > 0.0 else -1.0
+        for r in range(p):
+            A[na, r] = sg * LN[j, r]
+        for i in range(na + 1):  # Gram matrix A A^T, upper triangle
+            for l in range(i, na + 1):
+                t = 0.0
+                for r in range(p):
+                    t += A[i, r] * A[l, r]
+                Sm[i, l] = t
+        if not _cholesky(Sm, na + 1) or Sm[na, na] < 1e-6 * math.sqrt(abs(A[na] @ A[na])):
+            continue  # dependent on the rows already in
+        W[na], Wsg[na], inW[j] = j, sg, True
+        rhs[na] = sg * bn[j] - v
+        na += 1
+    if na == 0:
+        return 0
+    for i in range(na):
+        for l in range(i, na):
+            t = 0.0
+            for r in range(p):
+                t += A[i, r] * A[l, r]
+            Sm[i, l] = t
+    _cholesky(Sm, na)
+    _chol_solve(Sm, na, rhs, lam)
+    for r in range(p):
+        t = 0.0
+        for j in range(na):
+            t += A[j, r] * lam[j]
+        z[r] += t
+        dz[r] = t
+    for i in range(n):
+        t = 0.0
+        for r in range(p):
+            t += N[i, r] * dz[r]
+        f[i] += t
+    return na
+
+
+@numba.njit(cache=True)
+def _start(z, f, f0, N, Ln, LN, bn, ws, d, mu, face, wk):
+    """A feasible start: the warm start (on the limits it touches, then plain), the least-norm
+    solution, or "every normal force 1".  Returns (found, na); else (z, f) is the last try."""
+    W, Wsg, inW = face
+    n = f.shape[0]
+    if ws.shape[0] == n and np.all(np.isfinite(ws)):
+        _set_point(z, f, f0, N, ws)
+        na = _guess_face(z, f, N, Ln, LN, bn, W, Wsg, inW, wk)
+        if _admissible(f, Ln, bn, d, mu):
+            return True, na
+        inW[:] = False
+        if na > 0:
+            _set_point(z, f, f0, N, ws)
+            if _admissible(f, Ln, bn, d, mu):
+                return True, 0
+    z[:] = 0.0
+    f[:] = f0
+    if _admissible(f, Ln, bn, d, mu):
+        return True, 0
+    target = np.zeros(n)
+    for i in range(d - 1, n, d):
+        target[i] = 1.0
+    _set_point(z, f, f0, N, target)
+    return _admissible(f, Ln, bn, d, mu), 0
+
+
+@numba.njit(cache=True)
+def _work(n, p, nl, d):
+    q = p + 1
+    return (
+        np.zeros((q, q)),  # H
+        np.zeros(q),  # grad
+        np.zeros((q, q)),  # C
+        np.zeros(q),  # dz
+        np.zeros(max(nl, 1)),  # lam
+        np.zeros((max(nl, 1), q)),  # Y
+        np.zeros(q),  # h
+        np.zeros((max(nl, 1), max(nl, 1))),  # Sm
+        np.zeros(max(nl, 1)),  # rhs
+        np.zeros((max(nl, 1), q)),  # A
+        np.zeros((d, d)),  # Hl
+        np.zeros(d),  # gl
+        np.zeros((d, q)),  # M
+        np.zeros(n),  # df
+        np.zeros(n),  # ft
+    )
+
+
+@numba.njit(cache=True)
+def solve(G, g, mu, w, d, ws, L, b, max_iter, f_out, lam_out, info):
+    """Minimise Psi s.t. ``G f = g``, ``|L f| <= b`` (see the module docstring).
+
+    ``ws`` is the warm start (length n) or empty; ``L`` is nl x n (nl may be 0), ``b > 0``.
+    Writes ``f_out`` (n), ``lam_out`` (nl: signed multipliers, ``grad Psi + L^T lam`` in the
+    row space of G), ``info = (iterations, Psi)``; returns the status code."""
+    m, n = G.shape
+    nl = L.shape[0]
+    f_out[:] = 0.0
+    lam_out[:] = 0.0
+    info[0], info[1] = 0.0, np.inf
+    Q, f0 = np.empty((n, n)), np.empty(n)
+    r = _nullspace(G, g, Q, f0)
+    if r < 0 or not mu > 0.0:
+        return INFEASIBLE
+    p = n - r
+    S = math.sqrt(f0 @ f0 / (n // d))
+    S = S if S > 0.0 else 1.0
+    f0 /= S
+    Ln, bn, lnorm = np.zeros((nl, n)), np.zeros(nl), np.ones(nl)
+    for j in range(nl):
+        lnorm[j] = math.sqrt(L[j] @ L[j])
+        if lnorm[j] > 0.0:
+            Ln[j] = L[j] / lnorm[j]
+            bn[j] = b[j] / (lnorm[j] * S)
+        else:
+            lnorm[j], bn[j] = 1.0, np.inf
+    N = np.ascontiguousarray(Q[:, r:])
+    B = N.copy()
+    B[d - 1 :: d] *= mu
+    LN = Ln @ N
+    wk = _work(n, p, nl, d)
+    z, f = np.zeros(p), np.empty(n)
+    W, Wsg, inW = np.zeros(nl, np.int64), np.zeros(nl), np.zeros(nl, np.bool_)
+    ok, na = _start(z, f, f0, N, Ln, LN, bn, ws / S, d, mu, (W, Wsg, inW), wk)
+    iters = 0
+    if not ok:
+        status, iters = _phase1(z, f, N, B, Ln, LN, bn, d, mu, max_iter, 0, wk)
+        info[0] = iters
+        if status != OPTIMAL:
+            return status
+    w2 = (w * S) ** 2
+    t = 1.0 if ws.shape[0] == n and ok else min(1.0, 1.0 / max(w2, 1e-300))
+    status, iters, na = _phase2(
+        z, f, N, B, Ln, LN, bn, (W, Wsg, inW, na), d, mu, w2, t, max_iter, iters, wk
+    )
+    info[0] = iters
+    if status == OPTIMAL:
+        for i in range(n):
+            f_out[i] = S * f[i]
+        for j in range(na):
+            lam_out[W[j]] = Wsg[j] * wk[4][j] / (S * lnorm[W[j]])
+        info[1] = psi(f_out, d, mu, w * w, 0.0)
+    return status
