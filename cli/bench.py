@@ -101,29 +101,52 @@ def loop(
 
 
 @bench.command("forces")
-@click.option(
-    "--problems",
-    type=int,
-    default=1000,
-    show_default=True,
-    help="Problems from quasi-static step crossings.",
-)
+@click.option("--problems", type=int, default=200, show_default=True, help="Problems per family.")
 @click.option("--seed", type=int, default=0, show_default=True)
+@click.option(
+    "--families",
+    default="all",
+    show_default=True,
+    metavar="LIST",
+    help="Comma-separated families: planar-step, planar-random, spatial-step, spatial-random, "
+    "each also with -lim (binding torque limits); or all.",
+)
 @params_option
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @handle_errors
-def forces(problems: int, seed: int, params_file: str | None, as_json: bool) -> None:
-    """Median and p99 solve time of the fast and the reference (cvxpy + Clarabel) contact-force
-    solvers on the same problems, the speed-up, and their largest disagreement."""
-    from roburoc_driver.bench.forces import run_forces_bench
+def forces(problems: int, seed: int, families: str, params_file: str | None, as_json: bool) -> None:
+    """Fast contact-force solver against cvxpy + Clarabel (default tolerances, compiled once)
+    per problem family: p50/p99 warm and cold, speed-up, and agreement with the tight
+    reference (Psi excess, residual, statuses)."""
+    from roburoc_driver.bench.forces import FAMILIES, run_forces_bench
     from roburoc_driver.errors import ConfigError
     from roburoc_driver.model.params import load_params
 
     if not 10 <= problems <= 100_000:
         raise ConfigError("--problems must be in [10, 100000]")
-    result = run_forces_bench(problems, seed, load_params(params_file)) | {"machine": machine()}
+    names = FAMILIES if families == "all" else tuple(f.strip() for f in families.split(","))
+    unknown = [f for f in names if f not in FAMILIES]
+    if unknown or not names:
+        raise ConfigError(f"--families: unknown {', '.join(unknown)}; known: {', '.join(FAMILIES)}")
+    result = run_forces_bench(problems, seed, names, load_params(params_file))
+    result["machine"] = machine()
     if as_json:
         print_json(result)
         return
-    for key, value in result.items():
-        click.echo(f"{key:>24}: {value:.4g}" if isinstance(value, float) else f"{key:>24}: {value}")
+    click.echo(f"machine: {machine()}")
+    click.echo(f"kernel compile / cache load: {result['compile_or_cache_load_s']:.2f} s")
+    click.echo(
+        f"{'family':<19} {'n':>5} {'bind':>4} {'warm p50/p99 us':>16} {'cold p50/p99 us':>16} "
+        f"{'clarabel p50/p99':>17} {'x warm':>7} {'x cold':>7} {'dPsi':>8} {'resid':>8} "
+        f"{'st!=':>4} {'itl':>3}"
+    )
+    for name, r in result["families"].items():
+        click.echo(
+            f"{name:<19} {r['problems']:>5} {r['binding']:>4} "
+            f"{r['warm_p50_us']:>7.0f}/{r['warm_p99_us']:<8.0f} "
+            f"{r['cold_p50_us']:>7.0f}/{r['cold_p99_us']:<8.0f} "
+            f"{r['base_p50_us']:>7.0f}/{r['base_p99_us']:<9.0f} "
+            f"{r['speedup_warm']:>7.1f} {r['speedup_cold']:>7.1f} "
+            f"{r['max_rel_psi_excess']:>8.1e} {r['max_rel_residual']:>8.1e} "
+            f"{r['status_disagreements']:>4} {r['iteration_limits']:>3}"
+        )

@@ -170,17 +170,17 @@ def _limit_barrier(Lf, s, b):
 
 
 @numba.njit(cache=True)
-def _assemble(f, s, q, B, d, mu, w2, H, grad, Hl, gl, M):
+def _assemble(f, s, q, Bt, d, mu, w2, H, grad, wv, gv, Pt, c3):
     """Gradient and Hessian (upper triangle) over y = (z[, s]) of ``psi(f, d, mu, w2, s)``.
 
-    ``B`` is N with the normal rows times mu: the Jacobian of contact i's cone point
-    ``(f_T, mu f_N + s)``; with ``q = p + 1`` the last variable is the axis shift s."""
-    n, p = B.shape
+    ``Bt`` is N^T with the normal columns times mu: column block i is the Jacobian of contact
+    i's cone point ``x = (f_T, mu f_N + s)``; with ``q = p + 1`` the last variable is the
+    axis shift s.  A contact's Hessian in x is ``(2/D) diag(1, .., 1, -1) + 2 w2 (on f_T)
+    + (4/D^2) a a^T`` with ``a = (f_T, -u)``, so the reduced Hessian is the weighted Gram
+    ``Bt diag(wv) Bt^T`` plus ``Pt diag(c3) Pt^T`` (``Pt`` columns ``J_i^T a_i``)."""
+    p, n = Bt.shape
     k = n // d
-    for r in range(q):
-        grad[r] = 0.0
-        for c in range(q):
-            H[r, c] = 0.0
+    hs, gs = 0.0, 0.0
     for i in range(k):
         o = i * d
         u = mu * f[o + d - 1] + s
@@ -188,38 +188,44 @@ def _assemble(f, s, q, B, d, mu, w2, H, grad, Hl, gl, M):
         for a in range(d - 1):
             tt += f[o + a] * f[o + a]
         iD = 1.0 / (u * u - tt)
-        iD2 = 4.0 * iD * iD
         for a in range(d - 1):
-            ta = f[o + a]
-            gl[a] = 2.0 * ta * (iD + w2)
-            for c in range(d - 1):
-                Hl[a, c] = iD2 * ta * f[o + c]
-            Hl[a, a] += 2.0 * (iD + w2)
-            Hl[a, d - 1] = -iD2 * u * ta
-            Hl[d - 1, a] = Hl[a, d - 1]
-        gl[d - 1] = -2.0 * u * iD
-        Hl[d - 1, d - 1] = iD2 * u * u - 2.0 * iD
-        for a in range(d):
-            for c in range(p):
-                t = 0.0
-                for e in range(d):
-                    t += Hl[a, e] * B[o + e, c]
-                M[a, c] = t
-            if q > p:
-                M[a, p] = Hl[a, d - 1]
+            wv[o + a] = 2.0 * (iD + w2)
+            gv[o + a] = 2.0 * f[o + a] * (iD + w2)
+        wv[o + d - 1] = -2.0 * iD
+        gv[o + d - 1] = -2.0 * u * iD
+        c3[i] = 4.0 * iD * iD
         for r in range(p):
-            for c in range(r, q):
-                t = 0.0
-                for a in range(d):
-                    t += B[o + a, r] * M[a, c]
-                H[r, c] += t
-            t = 0.0
-            for a in range(d):
-                t += B[o + a, r] * gl[a]
-            grad[r] += t
+            t = -u * Bt[r, o + d - 1]
+            for a in range(d - 1):
+                t += f[o + a] * Bt[r, o + a]
+            Pt[r, i] = t
         if q > p:
-            H[p, p] += M[d - 1, p]
-            grad[p] += gl[d - 1]
+            Pt[p, i] = -u
+            hs -= 2.0 * iD
+            gs -= 2.0 * u * iD
+    for r in range(p):
+        t = 0.0
+        for i in range(n):
+            t += Bt[r, i] * gv[i]
+        grad[r] = t
+        for c in range(r, p):
+            t = 0.0
+            for i in range(n):
+                t += Bt[r, i] * wv[i] * Bt[c, i]
+            for i in range(k):
+                t += Pt[r, i] * c3[i] * Pt[c, i]
+            H[r, c] = t
+    if q > p:
+        grad[p] = gs
+        for r in range(p):
+            t = 0.0
+            for i in range(k):
+                t += wv[i * d + d - 1] * Bt[r, i * d + d - 1] + Pt[r, i] * c3[i] * Pt[p, i]
+            H[r, p] = t
+        t = hs
+        for i in range(k):
+            t += c3[i] * Pt[p, i] * Pt[p, i]
+        H[p, p] = t
 
 
 @numba.njit(cache=True)
@@ -396,7 +402,7 @@ def _drop(W, Wsg, inW, na, j):
 
 
 @numba.njit(cache=True)
-def _phase2(z, f, N, B, Ln, LN, bn, face, d, mu, w2, t, max_iter, iters, wk):
+def _phase2(z, f, N, Bt, Ln, LN, bn, face, d, mu, w2, t, max_iter, iters, wk):
     """Active-set Newton from a feasible (z, f) with working set ``face = (W, Wsg, inW, na)``.
 
     When ``t < 1`` (a cold start) it first follows a path, each stage centred loosely: the
@@ -409,7 +415,7 @@ def _phase2(z, f, N, B, Ln, LN, bn, face, d, mu, w2, t, max_iter, iters, wk):
     nu = 1.0 if (t < 1.0 and bn.shape[0] > 0) else 0.0
     while t < 1.0 or nu > NU_END:
         status, iters, na = _center(
-            z, f, N, B, Ln, LN, bn, (W, Wsg, inW, na), d, mu, w2 * t, nu, max_iter, iters, wk
+            z, f, N, Bt, Ln, LN, bn, (W, Wsg, inW, na), d, mu, w2 * t, nu, max_iter, iters, wk
         )
         if status != OPTIMAL:
             return status, iters, na
@@ -417,21 +423,21 @@ def _phase2(z, f, N, B, Ln, LN, bn, face, d, mu, w2, t, max_iter, iters, wk):
             t = min(1.0, t * T_STEP)
         else:
             nu *= 0.1
-    return _center(z, f, N, B, Ln, LN, bn, (W, Wsg, inW, na), d, mu, w2, 0.0, max_iter, iters, wk)
+    return _center(z, f, N, Bt, Ln, LN, bn, (W, Wsg, inW, na), d, mu, w2, 0.0, max_iter, iters, wk)
 
 
 @numba.njit(cache=True)
-def _center(z, f, N, B, Ln, LN, bn, face, d, mu, w2, nu, max_iter, iters, wk):
+def _center(z, f, N, Bt, Ln, LN, bn, face, d, mu, w2, nu, max_iter, iters, wk):
     """Newton on ``psi(., w2)``: with ``nu = 0`` and the active set to KKT; with ``nu > 0``
     and the limits as a barrier of weight nu to a loosely centred point (squared decrement
     below 0.25)."""
-    H, grad, C, dz, lam, Y, h, Sm, rhs, A, Hl, gl, M, df, ft = wk
+    H, grad, C, dz, lam, Y, h, Sm, rhs, A, wv, gv, Pt, c3, df, ft = wk
     W, Wsg, inW, na = face
     n, p = N.shape
     val = _value(f, d, mu, w2, Ln, bn, nu)
     Lf = np.zeros(bn.shape[0])
     while iters < max_iter:
-        _assemble(f, 0.0, p, B, d, mu, w2, H, grad, Hl, gl, M)
+        _assemble(f, 0.0, p, Bt, d, mu, w2, H, grad, wv, gv, Pt, c3)
         if nu > 0.0:
             for j in range(bn.shape[0]):
                 Lf[j] = Ln[j] @ f
@@ -502,10 +508,10 @@ def _ph1_margin(f, Lf, bn, d, mu):
 
 
 @numba.njit(cache=True)
-def _phase1(z, f, N, B, Ln, LN, bn, d, mu, max_iter, iters, wk):
+def _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, max_iter, iters, wk):
     """Barrier method on ``min s``: a strictly feasible (z, f), or the verdict.
     Returns ``(status, iterations)`` with OPTIMAL meaning "feasible point found"."""
-    H, grad, C, dz, lam, Y, h, Sm, rhs, A, Hl, gl, M, df, ft = wk
+    H, grad, C, dz, lam, Y, h, Sm, rhs, A, wv, gv, Pt, c3, df, ft = wk
     n, p = N.shape
     q, nl = p + 1, bn.shape[0]
     Lf, dLf, Lft = Ln @ f, np.zeros(nl), np.zeros(nl)
@@ -515,7 +521,7 @@ def _phase1(z, f, N, B, Ln, LN, bn, d, mu, max_iter, iters, wk):
     tau = nu / (abs(s) + 1.0)
     val = _ph1_value(f, s, Lf, tau, bn, d, mu)
     while iters < max_iter:
-        _assemble(f, s, q, B, d, mu, 0.0, H, grad, Hl, gl, M)
+        _assemble(f, s, q, Bt, d, mu, 0.0, H, grad, wv, gv, Pt, c3)
         _assemble_limits(Lf, s, LN, bn, 1.0, q, H, grad)
         grad[p] += tau
         dec = _direction(H, grad, q, A, 0, C, dz, lam, Y, h, Sm, rhs)
@@ -686,9 +692,10 @@ def _work(n, p, nl, d):
         np.zeros((max(nl, 1), max(nl, 1))),  # Sm
         np.zeros(max(nl, 1)),  # rhs
         np.zeros((max(nl, 1), q)),  # A
-        np.zeros((d, d)),  # Hl
-        np.zeros(d),  # gl
-        np.zeros((d, q)),  # M
+        np.zeros(n),  # wv
+        np.zeros(n),  # gv
+        np.zeros((q, n // d)),  # Pt
+        np.zeros(n // d),  # c3
         np.zeros(n),  # df
         np.zeros(n),  # ft
     )
@@ -723,8 +730,8 @@ def solve(G, g, mu, w, d, ws, L, b, max_iter, f_out, lam_out, info):
         else:
             lnorm[j], bn[j] = 1.0, np.inf
     N = np.ascontiguousarray(Q[:, r:])
-    B = N.copy()
-    B[d - 1 :: d] *= mu
+    Bt = np.ascontiguousarray(N.T)
+    Bt[:, d - 1 :: d] *= mu
     LN = Ln @ N
     wk = _work(n, p, nl, d)
     z, f = np.zeros(p), np.empty(n)
@@ -732,14 +739,14 @@ def solve(G, g, mu, w, d, ws, L, b, max_iter, f_out, lam_out, info):
     ok, na = _start(z, f, f0, N, Ln, LN, bn, ws / S, d, mu, (W, Wsg, inW), wk)
     iters = 0
     if not ok:
-        status, iters = _phase1(z, f, N, B, Ln, LN, bn, d, mu, max_iter, 0, wk)
+        status, iters = _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, max_iter, 0, wk)
         info[0] = iters
         if status != OPTIMAL:
             return status
     w2 = (w * S) ** 2
     t = 1.0 if ws.shape[0] == n and ok else min(1.0, 1.0 / max(w2, 1e-300))
     status, iters, na = _phase2(
-        z, f, N, B, Ln, LN, bn, (W, Wsg, inW, na), d, mu, w2, t, max_iter, iters, wk
+        z, f, N, Bt, Ln, LN, bn, (W, Wsg, inW, na), d, mu, w2, t, max_iter, iters, wk
     )
     info[0] = iters
     if status == OPTIMAL:
