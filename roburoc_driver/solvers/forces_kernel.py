@@ -508,17 +508,23 @@ def _ph1_margin(f, Lf, bn, d, mu):
 
 
 @numba.njit(cache=True)
-def _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, max_iter, iters, wk):
-    """Barrier method on ``min s``: a strictly feasible (z, f), or the verdict.
-    Returns ``(status, iterations)`` with OPTIMAL meaning "feasible point found"."""
+def _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, near, max_iter, iters, wk):
+    """Barrier method on ``min s``: a strictly feasible (z, f), or the verdict.  ``near``
+    (a warm start just outside): a small initial s, a heavy tau and the first s < 0 accepted,
+    so the point found stays near the warm start.  Returns ``(status, iterations)`` with
+    OPTIMAL meaning "feasible point found"."""
     H, grad, C, dz, lam, Y, h, Sm, rhs, A, wv, gv, Pt, c3, df, ft = wk
     n, p = N.shape
     q, nl = p + 1, bn.shape[0]
     Lf, dLf, Lft = Ln @ f, np.zeros(nl), np.zeros(nl)
     s = _ph1_margin(f, Lf, bn, d, mu)
-    s += abs(s) + 0.5
     nu = 2.0 * (n // d + nl)
-    tau = nu / (abs(s) + 1.0)
+    if near:
+        s += max(abs(s), 1e-3)
+        tau = nu / max(abs(s), 1e-3)
+    else:
+        s += abs(s) + 0.5
+        tau = nu / (abs(s) + 1.0)
     val = _ph1_value(f, s, Lf, tau, bn, d, mu)
     while iters < max_iter:
         _assemble(f, s, q, Bt, d, mu, 0.0, H, grad, wv, gv, Pt, c3)
@@ -562,7 +568,7 @@ def _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, max_iter, iters, wk):
         s += alpha * dz[p]
         for r in range(p):
             z[r] += alpha * dz[r]
-        if s < 0.0 and (dec < 0.25 or s < -0.5):
+        if s < 0.0 and (near or dec < 0.25 or s < -0.5):
             return OPTIMAL, iters
         if abs(s) > RUNAWAY_SCALE or np.max(np.abs(f)) > RUNAWAY_SCALE:
             return RUNAWAY, iters
@@ -653,29 +659,45 @@ def _guess_face(z, f, N, Ln, LN, bn, W, Wsg, inW, wk):
 
 @numba.njit(cache=True)
 def _start(z, f, f0, N, Ln, LN, bn, ws, d, mu, face, wk):
-    """A feasible start: the warm start (on the limits it touches, then plain), the least-norm
-    solution, or "every normal force 1".  Returns (found, na); else (z, f) is the last try."""
+    """A feasible start: the warm start (on the limits it touches, then plain), else the
+    least-norm solution or "every normal force 1" (projected), or the warm start moved a
+    little towards one of them.  Returns (found, na, near): ``near`` when the start is the
+    warm start or close to it; when nothing is found (z, f) is the last try, the projected
+    warm start if there is one (then ``near``: phase I should stay close to it)."""
     W, Wsg, inW = face
-    n = f.shape[0]
-    if ws.shape[0] == n and np.all(np.isfinite(ws)):
+    n, p = N.shape
+    warm = ws.shape[0] == n and np.all(np.isfinite(ws))
+    zw, fw = np.zeros(p), np.zeros(n)
+    if warm:
         _set_point(z, f, f0, N, ws)
         na = _guess_face(z, f, N, Ln, LN, bn, W, Wsg, inW, wk)
         if _admissible(f, Ln, bn, d, mu):
-            return True, na
+            return True, na, True
         inW[:] = False
-        if na > 0:
-            _set_point(z, f, f0, N, ws)
-            if _admissible(f, Ln, bn, d, mu):
-                return True, 0
+        _set_point(zw, fw, f0, N, ws)
+        if _admissible(fw, Ln, bn, d, mu):
+            z[:], f[:] = zw, fw
+            return True, 0, True
     z[:] = 0.0
     f[:] = f0
-    if _admissible(f, Ln, bn, d, mu):
-        return True, 0
-    target = np.zeros(n)
-    for i in range(d - 1, n, d):
-        target[i] = 1.0
-    _set_point(z, f, f0, N, target)
-    return _admissible(f, Ln, bn, d, mu), 0
+    found = _admissible(f, Ln, bn, d, mu)
+    if not found:
+        target = np.zeros(n)
+        for i in range(d - 1, n, d):
+            target[i] = 1.0
+        _set_point(z, f, f0, N, target)
+        found = _admissible(f, Ln, bn, d, mu)
+    if found and warm:  # interior point found: the warm start pulled towards it (convexity)
+        for theta in (1e-3, 1e-2, 0.1):
+            ft = (1.0 - theta) * fw + theta * f
+            if _admissible(ft, Ln, bn, d, mu):
+                z[:] = (1.0 - theta) * zw + theta * z
+                f[:] = ft
+                return True, 0, True
+    if not found and warm:  # phase I from the warm start, kept close to it
+        z[:], f[:] = zw, fw
+        return False, 0, True
+    return found, 0, False
 
 
 @numba.njit(cache=True)
@@ -736,15 +758,15 @@ def solve(G, g, mu, w, d, ws, L, b, max_iter, f_out, lam_out, info):
     wk = _work(n, p, nl, d)
     z, f = np.zeros(p), np.empty(n)
     W, Wsg, inW = np.zeros(nl, np.int64), np.zeros(nl), np.zeros(nl, np.bool_)
-    ok, na = _start(z, f, f0, N, Ln, LN, bn, ws / S, d, mu, (W, Wsg, inW), wk)
+    ok, na, near = _start(z, f, f0, N, Ln, LN, bn, ws / S, d, mu, (W, Wsg, inW), wk)
     iters = 0
     if not ok:
-        status, iters = _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, max_iter, 0, wk)
+        status, iters = _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, near, max_iter, 0, wk)
         info[0] = iters
         if status != OPTIMAL:
             return status
     w2 = (w * S) ** 2
-    t = 1.0 if ws.shape[0] == n and ok else min(1.0, 1.0 / max(w2, 1e-300))
+    t = 1.0 if near else min(1.0, 1.0 / max(w2, 1e-300))
     status, iters, na = _phase2(
         z, f, N, Bt, Ln, LN, bn, (W, Wsg, inW, na), d, mu, w2, t, max_iter, iters, wk
     )
