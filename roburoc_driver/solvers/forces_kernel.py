@@ -508,6 +508,12 @@ def _ph1_margin(f, Lf, bn, d, mu):
 
 
 @numba.njit(cache=True)
+def _ph1_fallback(f, Lf, bn, d, mu):
+    """Verdict when phase I cannot go on: feasible if f is (its own margin), else no verdict."""
+    return OPTIMAL if _ph1_margin(f, Lf, bn, d, mu) < 0.0 else ITERATION_LIMIT
+
+
+@numba.njit(cache=True)
 def _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, near, max_iter, iters, wk):
     """Barrier method on ``min s``: a strictly feasible (z, f), or the verdict.  ``near``
     (a warm start just outside): a small initial s, a heavy tau and the first s < 0 accepted,
@@ -531,8 +537,8 @@ def _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, near, max_iter, iters, wk):
         _assemble_limits(Lf, s, LN, bn, 1.0, q, H, grad)
         grad[p] += tau
         dec = _direction(H, grad, q, A, 0, C, dz, lam, Y, h, Sm, rhs)
-        if dec < 0.0:
-            return ITERATION_LIMIT, iters
+        if dec < 0.0:  # rounding broke the factorisation: a feasible point will do
+            return _ph1_fallback(f, Lf, bn, d, mu), iters
         if dec < CENTRED:  # centred: certify, or tighten
             if s < 0.0:
                 return OPTIMAL, iters
@@ -562,8 +568,8 @@ def _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, near, max_iter, iters, wk):
                 break
             alpha *= 0.5
         iters += 1
-        if not v < np.inf:
-            return ITERATION_LIMIT, iters
+        if not v < val:  # the line search failed: a feasible point will do
+            return _ph1_fallback(f, Lf, bn, d, mu), iters
         f[:], Lf[:], val = ft, Lft, v
         s += alpha * dz[p]
         for r in range(p):
