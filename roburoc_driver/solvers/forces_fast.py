@@ -55,62 +55,62 @@ def solve(
     ws = _NO_WS if warm_start is None else warm_start
     budget = MAX_ITER if max_iter is None else max_iter
     code = _k.solve(G, g, mu, w, d, ws, L, b, budget, f, lam, info)
-    if code == _k.RUNAWAY:
-        status = "unbounded" if recession_direction(G, mu, w, d, L) is not None else None
+    if code in (_k.RUNAWAY, _k.RUNAWAY_PHASE1):
+        interior = code == _k.RUNAWAY_PHASE1  # feasibility not known yet: v must show it
+        v = recession_direction(G, mu, w, d, L, interior)
+        status = "unbounded" if v is not None else None
         return status or "iteration_limit", np.zeros(n), int(info[0]), -math.inf, lam * 0.0
     return _STATUS[code], f, int(info[0]), float(info[1]), lam
 
 
 def recession_direction(
-    G: np.ndarray, mu: float, w: float, d: int, L: np.ndarray | None
+    G: np.ndarray, mu: float, w: float, d: int, L: np.ndarray | None, interior: bool = False
 ) -> np.ndarray | None:
-    """A direction ``v`` along which Psi falls without bound (from any feasible point), or
-    None: ``G v = 0``, ``L v = 0``, ``v`` in the closed cones, normal forces summing to 1, and
-    ``v_T = 0`` when ``w > 0`` (else the quadratic term wins).  A linear program (HiGHS); with
-    ``w = 0`` a spatial cone is replaced by an inscribed 16-gon, so a direction found is
+    """A direction ``v`` along which Psi falls without bound from any feasible point, or None:
+    ``G v = 0``, ``L v = 0``, ``v`` in the closed cones, normal forces summing to 1, and
+    ``v_T = 0`` when ``w > 0`` (else the quadratic term wins).  With ``interior``, only a
+    ``v`` strictly inside every cone counts (``f0 + t v`` is then feasible for large t: the
+    problem is feasible and unbounded).  A linear program (HiGHS) maximising the margin of v;
+    with ``w = 0`` a spatial cone is replaced by an inscribed 16-gon, so a direction found is
     always a true one, and one only in the sliver between polygon and cone is missed."""
     from scipy.optimize import linprog
 
-    m, n = G.shape
+    n = G.shape[1]
     k = n // d
     A = G if L is None or not L.shape[0] else np.vstack([G, L])
-    if w > 0.0:  # variables: the normal components only
-        An = A[:, d - 1 :: d]
-        res = linprog(
-            np.zeros(k),
-            A_eq=np.vstack([An, np.ones((1, k))]),
-            b_eq=np.r_[np.zeros(A.shape[0]), 1.0],
-            bounds=[(0, None)] * k,
-            method="highs",
-        )
-        if res.status != 0:
-            return None
-        v = np.zeros(n)
-        v[d - 1 :: d] = res.x
-        return v
-    rows = []
-    angles = [0.0, math.pi] if d == 2 else np.arange(16) * (2.0 * math.pi / 16)
-    shrink = 1.0 if d == 2 else math.cos(math.pi / 16)
-    for i in range(k):
-        for a in angles:
-            row = np.zeros(n)  # (cos a, sin a) . v_T <= mu cos(pi/16) v_N
-            row[i * d] = math.cos(a)
-            if d == 3:
-                row[i * d + 1] = math.sin(a)
-            row[i * d + d - 1] = -mu * shrink
-            rows.append(row)
-    norm_row = np.zeros(n)
-    norm_row[d - 1 :: d] = 1.0
+    rows = []  # over (v, margin): each row . (v, margin) <= 0
+    if w > 0.0:
+        free = [False] * n
+        for i in range(k):
+            rows.append(np.r_[np.eye(n)[i * d + d - 1] * -1.0, 1.0])  # margin <= v_N,i
+    else:
+        free = [i % d != d - 1 for i in range(n)]
+        angles = [0.0, math.pi] if d == 2 else np.arange(16) * (2.0 * math.pi / 16)
+        shrink = 1.0 if d == 2 else math.cos(math.pi / 16)
+        for i in range(k):
+            for a in angles:  # (cos a, sin a) . v_T + margin <= mu cos(pi/16) v_N
+                row = np.zeros(n + 1)
+                row[i * d] = math.cos(a)
+                if d == 3:
+                    row[i * d + 1] = math.sin(a)
+                row[i * d + d - 1] = -mu * shrink
+                row[n] = 1.0
+                rows.append(row)
+    norm_row = np.zeros(n + 1)
+    norm_row[d - 1 : n : d] = 1.0
+    tangential_zero = [] if w == 0.0 else [np.eye(n + 1)[i] for i in range(n) if i % d != d - 1]
     res = linprog(
-        np.zeros(n),
+        np.r_[np.zeros(n), -1.0],
         A_ub=np.array(rows),
         b_ub=np.zeros(len(rows)),
-        A_eq=np.vstack([A, norm_row]),
-        b_eq=np.r_[np.zeros(A.shape[0]), 1.0],
-        bounds=[(None, None)] * n,
+        A_eq=np.vstack([np.c_[A, np.zeros(A.shape[0])], norm_row, *tangential_zero]),
+        b_eq=np.r_[np.zeros(A.shape[0]), 1.0, np.zeros(len(tangential_zero))],
+        bounds=[(None, None) if fr else (0, None) for fr in free] + [(0.0, 1.0)],
         method="highs",
     )
-    return res.x if res.status == 0 else None
+    if res.status != 0 or (interior and not res.x[n] > 1e-9):
+        return None
+    return res.x[:n]
 
 
 def warm_up() -> float:

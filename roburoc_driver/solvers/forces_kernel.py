@@ -23,7 +23,9 @@ runs without the interpreter.  The method, in the solver's scaled units (forces 
   centred point with ``s - 2 nu / tau > 0`` certifies infeasibility, as does a gap ``nu / tau``
   below ``1e-10`` with ``s >= 0`` (no margin worth the name);
 * forces beyond ``1e9 S`` mean the iterates run away: the verdict ``RUNAWAY`` is passed up to
-  be confirmed as "unbounded" by a linear program (``forces_fast``).
+  be confirmed as "unbounded" by a linear program (``forces_fast``); ``RUNAWAY_PHASE1`` when
+  it happens before a feasible point is known (also a singular phase I Hessian), so the
+  program must show feasibility too (a direction strictly inside the cones).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ import math
 import numba
 import numpy as np
 
-OPTIMAL, INFEASIBLE, RUNAWAY, ITERATION_LIMIT = 0, 1, 2, 3
+OPTIMAL, INFEASIBLE, RUNAWAY, ITERATION_LIMIT, RUNAWAY_PHASE1 = 0, 1, 2, 3, 4
 
 DEC_TOL = 1e-13  # squared Newton decrement ending a face's iteration (Psi - Psi* ~ DEC_TOL / 2)
 QUAD_REGION = 1e-9  # squared decrement below which a full step is taken without Armijo test
@@ -509,8 +511,9 @@ def _ph1_margin(f, Lf, bn, d, mu):
 
 @numba.njit(cache=True)
 def _ph1_fallback(f, Lf, bn, d, mu):
-    """Verdict when phase I cannot go on: feasible if f is (its own margin), else no verdict."""
-    return OPTIMAL if _ph1_margin(f, Lf, bn, d, mu) < 0.0 else ITERATION_LIMIT
+    """Verdict when phase I cannot go on: feasible if f is (its own margin), else a possible
+    runaway (a singular phase I Hessian: equal normal forces in the null space of G)."""
+    return OPTIMAL if _ph1_margin(f, Lf, bn, d, mu) < 0.0 else RUNAWAY_PHASE1
 
 
 @numba.njit(cache=True)
@@ -577,7 +580,7 @@ def _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, near, max_iter, iters, wk):
         if s < 0.0 and (near or dec < 0.25 or s < -0.5):
             return OPTIMAL, iters
         if abs(s) > RUNAWAY_SCALE or np.max(np.abs(f)) > RUNAWAY_SCALE:
-            return RUNAWAY, iters
+            return RUNAWAY_PHASE1, iters
     return ITERATION_LIMIT, iters
 
 

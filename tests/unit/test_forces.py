@@ -1,165 +1,161 @@
-"""Optimal contact-force distribution: the fast solver against the cvxpy reference, optimality
-conditions checked with an independent Psi, infeasibility, torque limits, clearance."""
+"""Optimal contact-force distribution, checked from outside: the fast solver against the
+cvxpy reference and against the KKT conditions written independently (log det of the P_i,
+their inverses for the gradient), infeasible and unbounded constructions, the iteration
+budget, hard torque limits.  The numba kernel compiles (or loads from its cache) on the
+first call; ``test_kernel_compiles_once`` is where that cost shows."""
 
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from roburoc_driver.model.kinetostatics import quasi_static_max_step
 from roburoc_driver.model.params import load_params
+from roburoc_driver.solvers import forces_fast
 from roburoc_driver.solvers.forces import ForceDistributionError, optimal_contact_forces
 
 
-def psi_independent(f, mu, w, d, c=None):
-    """Psi written from its definition: log det of the 2x2 matrices P_i (numpy.linalg)."""
+def test_kernel_compiles_once():
+    t0 = time.perf_counter()
+    forces_fast.warm_up()  # the first solve: compile, or load numba's on-disk cache
+    first = time.perf_counter() - t0
+    G, g = flat_three_wheels(), np.array([100.0, 1700.0, 0.0])
+    t0 = time.perf_counter()
+    assert optimal_contact_forces(G, g, 0.8, 0.002).ok
+    assert time.perf_counter() - t0 < max(0.05, first)
+
+
+def P_matrix(x, mu, d):
+    t, n = x[:-1], x[-1]
+    if d == 2:
+        return np.array([[mu * n, t[0]], [t[0], mu * n]])
+    return np.array([[mu * n + t[0], t[1]], [t[1], mu * n - t[0]]])
+
+
+def dP(mu, d):
+    """dP/dx_a for each component a of a contact's x (P is linear in x)."""
+    e = np.eye(d)
+    return [P_matrix(e[a], mu, d) for a in range(d)]
+
+
+def psi_independent(f, mu, w, d):
+    """Psi from its definition: log det of the matrices P_i (numpy.linalg)."""
     total = 0.0
-    for i, x in enumerate(np.asarray(f).reshape(-1, d)):
-        t, n = x[:-1], x[-1]
-        if d == 2:
-            P = np.array([[mu * n, t[0]], [t[0], mu * n]])
-        else:
-            P = np.array([[mu * n + t[0], t[1]], [t[1], mu * n - t[0]]])
+    for x in np.asarray(f).reshape(-1, d):
+        P = P_matrix(x, mu, d)
         if np.min(np.linalg.eigvalsh(P)) <= 0:
             return math.inf
-        total += w * w * (t @ t) - math.log(np.linalg.det(P))
-        if c is not None:
-            total -= math.log(1.0 - (t @ t) / c[i] ** 2)
+        total += w * w * (x[:-1] @ x[:-1]) - math.log(np.linalg.det(P))
     return total
 
 
-def fd_gradient(fun, f, h):
-    g = np.zeros_like(f)
-    for j in range(f.size):
-        e = np.zeros_like(f)
-        e[j] = h
-        g[j] = (fun(f + e) - fun(f - e)) / (2 * h)
-    return g
+def grad_independent(f, mu, w, d):
+    """d/dx log det P = tr(P^-1 dP/dx); the quadratic term 2 w^2 f_T."""
+    out = []
+    for x in np.asarray(f).reshape(-1, d):
+        Pinv = np.linalg.inv(P_matrix(x, mu, d))
+        g = np.array([-np.trace(Pinv @ D) for D in dP(mu, d)])
+        g[:-1] += 2.0 * w * w * x[:-1]
+        out.append(g)
+    return np.concatenate(out)
+
+
+def check_kkt(sol, G, g, mu, w, d, L=None, b=None):
+    """Primal feasibility (strictly inside the cones, within the limits), stationarity on the
+    null space of G and the active limits, the sign of each active limit's multiplier."""
+    f = sol.f
+    assert np.linalg.norm(G @ f - g) <= 1e-9 * max(
+        np.linalg.norm(g), np.linalg.norm(G, 2) * np.linalg.norm(f)
+    )
+    F = f.reshape(-1, d)
+    assert np.all(mu * F[:, -1] > np.linalg.norm(F[:, :-1], axis=1))
+    grad = grad_independent(f, mu, w, d)
+    rows = [G]
+    signs = []
+    if L is not None:
+        Lf = L @ f
+        assert np.all(np.abs(Lf) <= b * (1 + 1e-9))
+        active = np.abs(Lf) >= b * (1 - 1e-7)
+        rows.append(L[active])
+        signs = np.sign(Lf[active])
+    A = np.vstack(rows)
+    mult, *_ = np.linalg.lstsq(A.T, -grad, rcond=None)
+    assert np.linalg.norm(grad + A.T @ mult) <= 1e-6 * max(1.0, np.linalg.norm(grad))
+    lam = mult[G.shape[0] :]  # grad + G^T nu + L_A^T lam = 0; lam_j sign(L_j f) >= 0
+    assert np.all(lam * signs >= -1e-6 * max(1.0, np.linalg.norm(grad)))
+
+
+def t1_rows(n, d):
+    return np.eye(n)[0::d]
 
 
 @st.composite
 def feasible_problems(draw):
-    """Contacts at random places with normals within 35 deg of vertical (so every normal
-    force carries weight and Psi is bounded), G = their wrench rows plus random extra rows
-    (like passive joints), g = G f* for a strictly feasible f*."""
+    """Contacts at random places with normals up to 80 deg from vertical, loads 1 N - 10 kN,
+    mu 0.1 - 1.5, w 0 - 0.5, moment rows scaled by 1e-3 - 1e3, maybe a passive-joint row;
+    g = G f* for a strictly feasible f*, limits (sometimes) above |f*_T1| by 1 - 50 %."""
     spatial = draw(st.booleans())
-    k = draw(st.integers(2, 6 if spatial else 4))
-    seed = draw(st.integers(0, 2**32 - 1))
-    mu = draw(st.floats(0.3, 1.0))
-    limits = draw(st.booleans())
-    extra = draw(st.integers(0, 2))
-    rng = np.random.default_rng(seed)
-    cols, tmax = [], []
+    k = draw(st.integers(3, 6) if spatial else st.integers(2, 4))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    mu = draw(st.floats(0.1, 1.5))
+    w = draw(st.sampled_from([0.0, 0.002, 0.05, 0.2, 0.5]))
+    limited = draw(st.booleans())
+    d = 3 if spatial else 2
+    cols, f_true = [], []
     for _ in range(k):
-        tilt, az = rng.uniform(0, math.radians(35)), rng.uniform(0, 2 * math.pi)
-        p = np.array([rng.uniform(-1, 1), rng.uniform(-0.4, 0.4), rng.uniform(-0.3, 0.0)])
+        tilt, az = rng.uniform(0, math.radians(80)), rng.uniform(0, 2 * math.pi)
+        p = np.array([rng.uniform(-1, 1), rng.uniform(-0.5, 0.5), rng.uniform(-0.4, 0.1)])
         if spatial:
             n = np.array(
                 [math.sin(tilt) * math.cos(az), math.sin(tilt) * math.sin(az), math.cos(tilt)]
             )
             t1 = np.cross([0.0, 1.0, 0.0], n)
             t1 /= np.linalg.norm(t1)
-            frame = (t1, np.cross(n, t1), n)
-            cols += [np.r_[e, np.cross(p, e)] for e in frame]
+            cols += [np.r_[e, np.cross(p, e)] for e in (t1, np.cross(n, t1), n)]
         else:
-            a = rng.uniform(-1, 1) * math.radians(35)
+            a = math.copysign(tilt, math.cos(az))
             n, t = np.array([math.sin(a), math.cos(a)]), np.array([math.cos(a), -math.sin(a)])
             cols += [np.array([e[0], e[1], p[2] * e[0] - p[0] * e[1]]) for e in (t, n)]
+        fn = 10 ** rng.uniform(0, 4)
+        mag, ang = rng.uniform(0, 0.9) * mu * fn, rng.uniform(0, 2 * math.pi)
+        f_true += [mag * math.cos(ang), mag * math.sin(ang)][: d - 1] + [fn]
     G = np.array(cols).T
-    if extra:
-        G = np.vstack([G, rng.normal(size=(extra, G.shape[1]))])
-    f_true = []
-    for _ in range(k):
-        fn = rng.uniform(50, 500)
-        ang = rng.uniform(0, 2 * math.pi)
-        mag = rng.uniform(0, 0.9) * mu * fn
-        tang = [mag * math.cos(ang), mag * math.sin(ang)] if spatial else [mag * math.cos(ang)]
-        tmax.append(mag)
-        f_true += [*tang, fn]
+    G[-(3 if spatial else 1) :] *= 10 ** rng.uniform(-3, 3)
+    if rng.random() < 0.3:
+        G = np.vstack([G, rng.normal(size=(1, G.shape[1]))])
     f_true = np.array(f_true)
-    c = np.array(tmax) * rng.uniform(1.2, 3.0, k) + 1.0 if limits else None
-    w = rng.uniform(0.5, 3.0) / 300.0
+    c = None
+    if limited:
+        c = np.abs(f_true[0::d]) * rng.uniform(1.01, 1.5, k) + 1e-3 * f_true[d - 1 :: d]
     return G, G @ f_true, mu, w, spatial, c
 
 
-def check_feasible(sol, G, g, mu, d, c):
-    assert np.all(np.isfinite(sol.f))
-    np.testing.assert_allclose(G @ sol.f, g, atol=1e-8 * (1 + np.abs(g).max()))
-    F = sol.f.reshape(-1, d)
-    tn = np.linalg.norm(F[:, :-1], axis=1)
-    assert np.all(tn < mu * F[:, -1])
-    if c is not None:
-        assert np.all(tn < c)
-
-
 @settings(
-    max_examples=30, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+    max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
 )
 @given(feasible_problems())
-def test_fast_agrees_with_reference_on_random_feasible_problems(problem):
+def test_fast_matches_reference_and_kkt_on_random_feasible_problems(problem):
     G, g, mu, w, spatial, c = problem
     d = 3 if spatial else 2
+    try:
+        ref = optimal_contact_forces(G, g, mu, w, spatial=spatial, f_t_max=c, solver="reference")
+    except ForceDistributionError:
+        assume(False)  # only problems the reference solves
     fast = optimal_contact_forces(G, g, mu, w, spatial=spatial, f_t_max=c)
-    ref = optimal_contact_forces(G, g, mu, w, spatial=spatial, f_t_max=c, solver="reference")
-    assert fast.status == ref.status == "optimal"
-    check_feasible(fast, G, g, mu, d, c)
-    assert fast.objective == pytest.approx(psi_independent(fast.f, mu, w, d, c), abs=1e-9)
-    assert abs(fast.objective - ref.objective) <= 1e-6 * max(1.0, abs(ref.objective))
-    # Psi is strictly convex: close objectives mean close forces.
-    scale = np.abs(ref.f).max()
-    np.testing.assert_allclose(fast.f, ref.f, atol=1e-4 * scale)
-
-
-@pytest.mark.parametrize("seed", range(6))
-def test_kkt_conditions_hold_at_the_fast_answer(seed):
-    """Stationarity with an independent gradient (finite differences of psi_independent),
-    primal feasibility, and no feasible direction of descent."""
-    rng = np.random.default_rng(seed)
-    G, g, mu, w, spatial, c = _seeded_problem(rng)
-    d = 3 if spatial else 2
-    sol = optimal_contact_forces(G, g, mu, w, spatial=spatial, f_t_max=c)
-    assert sol.status == "optimal"
-    check_feasible(sol, G, g, mu, d, c)
-    scale = np.abs(sol.f).max()
-    grad = fd_gradient(lambda f: psi_independent(f, mu, w, d, c), sol.f, 1e-5 * scale)
-    lam, *_ = np.linalg.lstsq(G.T, -grad, rcond=None)
-    assert np.linalg.norm(grad + G.T @ lam) <= 1e-6 * np.linalg.norm(grad)
-    # Moving along the constraint set never lowers Psi.
-    _, s, vt = np.linalg.svd(G)
-    null = vt[np.count_nonzero(s > 1e-12 * s[0]) :]
-    for v in null:
-        for step in (1e-3 * scale, -1e-3 * scale):
-            assert psi_independent(sol.f + step * v, mu, w, d, c) >= sol.objective - 1e-12
-
-
-def _seeded_problem(rng):
-    """The same family as ``feasible_problems`` drawn from a NumPy generator."""
-    spatial = bool(rng.integers(2))
-    d = 3 if spatial else 2
-    k = int(rng.integers(3, 6 if spatial else 4))
-    mu = float(rng.uniform(0.4, 1.0))
-    G_rows, f_true = [], []
-    for _ in range(k):
-        a = rng.uniform(-0.5, 0.5, 2)
-        n = np.array([math.sin(a[0]), math.sin(a[1]) if spatial else 0.0, 1.0])
-        n /= np.linalg.norm(n)
-        t1 = np.cross([0.0, 1.0, 0.0], n)
-        t1 /= np.linalg.norm(t1)
-        p = rng.uniform(-0.8, 0.8, 3)
-        frame = (t1, np.cross(n, t1), n) if spatial else (t1, n)
-        G_rows += [np.r_[e, np.cross(p, e)] for e in frame]
-        fn = rng.uniform(80, 400)
-        tang = rng.uniform(-0.5, 0.5, d - 1) * mu * fn
-        f_true += [*tang, fn]
-    G = np.array(G_rows).T
-    G = G if spatial else G[[0, 2, 4]]  # planar: Fx, Fz, My
-    G = np.vstack([G, rng.normal(size=(1, G.shape[1]))])
-    c = np.full(k, 1.5 * np.abs(f_true).max()) if rng.integers(2) else None
-    return G, G @ np.array(f_true), mu, float(rng.uniform(1, 3)) / 300.0, spatial, c
+    if w == 0.0 and ref.status == "unbounded":  # w = 0: internal forces may grow freely
+        assert fast.status == "unbounded"
+        return
+    assert ref.status == "optimal"
+    assert fast.status == "optimal"
+    assert fast.objective <= ref.objective + 1e-6 * max(1.0, abs(ref.objective))
+    assert fast.objective == pytest.approx(psi_independent(fast.f, mu, w, d), rel=1e-9, abs=1e-9)
+    L = None if c is None else t1_rows(G.shape[1], d)
+    check_kkt(fast, G, g, mu, w, d, L, c)
 
 
 def flat_three_wheels():
@@ -174,111 +170,137 @@ def flat_three_wheels():
 
 @pytest.mark.parametrize("solver", ["fast", "reference"])
 def test_horizontal_demand_beyond_friction_is_infeasible(solver):
+    """|sum f_T| <= mu sum f_N = mu W: a horizontal load above mu W has no solution."""
     G, mu, weight = flat_three_wheels(), 0.6, 1700.0
     for ratio, expect in ((0.95, "optimal"), (1.05, "infeasible"), (3.0, "infeasible")):
         g = np.array([ratio * mu * weight, weight, 0.0])
         sol = optimal_contact_forces(G, g, mu, 0.002, solver=solver)
         assert sol.status == expect, ratio
-        assert np.all(np.isfinite(sol.f))
         if expect == "infeasible":
             assert sol.objective == math.inf and not np.any(sol.f)
-            assert sol.iterations < 100
 
 
-def test_degenerate_inputs_give_a_status_or_an_error_never_nan():
+def test_spatial_lateral_demand_beyond_friction_is_infeasible():
+    """Six spatial contacts on flat ground, a lateral load 1.2 mu W: infeasible in both."""
+    cols = []
+    for x, y in ((-0.6, 0.3), (-0.6, -0.3), (0, 0.3), (0, -0.3), (0.6, 0.3), (0.6, -0.3)):
+        p = np.array([x, y, -0.2])
+        cols += [np.r_[e, np.cross(p, e)] for e in np.eye(3)]
+    G = np.array(cols).T
+    g = np.array([0.0, 1.2 * 0.5 * 1700.0, 1700.0, 0.0, 0.0, 0.0])
+    for solver in ("fast", "reference"):
+        assert optimal_contact_forces(G, g, 0.5, 0.01, spatial=True, solver=solver).status == (
+            "infeasible"
+        )
+
+
+def test_degenerate_inputs_give_a_status_or_an_error():
     G = flat_three_wheels()
     g = np.array([0.0, 1700.0, 0.0])
     for mu in (0.0, -0.5):  # no open cone
-        sol = optimal_contact_forces(G, g, mu, 0.002)
-        assert sol.status == "infeasible" and np.all(np.isfinite(sol.f))
-    sol = optimal_contact_forces(G, np.zeros(3), 0.8, 0.002)  # no load: f = 0 is on the cone
-    assert sol.status == "infeasible" and np.all(np.isfinite(sol.f))
+        assert optimal_contact_forces(G, g, mu, 0.002).status == "infeasible"
+    assert optimal_contact_forces(G, np.zeros(3), 0.8, 0.002).status == "infeasible"  # no load
     rank_deficient = np.vstack([G, G[0]])  # a duplicated row, inconsistent right-hand side
     sol = optimal_contact_forces(rank_deficient, np.array([0.0, 1700.0, 0.0, 5.0]), 0.8, 0.002)
     assert sol.status == "infeasible"
     sol = optimal_contact_forces(rank_deficient, np.array([0.0, 1700.0, 0.0, 0.0]), 0.8, 0.002)
-    assert sol.status == "optimal" and np.all(np.isfinite(sol.f))
+    check_kkt(sol, rank_deficient, np.array([0.0, 1700.0, 0.0, 0.0]), 0.8, 0.002, 2)
     nan_ws = optimal_contact_forces(G, g, 0.8, 0.002, warm_start=np.full(6, np.nan))
-    assert nan_ws.status == "optimal" and np.all(np.isfinite(nan_ws.f))
+    check_kkt(nan_ws, G, g, 0.8, 0.002, 2)
     with pytest.raises(ValueError):
         optimal_contact_forces(np.where(G == 1.0, np.nan, G), g, 0.8, 0.002)
     with pytest.raises(ValueError):
         optimal_contact_forces(G, g, 0.8, 0.002, f_t_max=-1.0)
+    with pytest.raises(ValueError):
+        optimal_contact_forces(G, g, 0.8, 0.002, limits=(np.ones((1, 5)), np.ones(1)))
 
 
 @pytest.mark.parametrize("solver", ["fast", "reference"])
-def test_unbounded_problem_raises(solver):
+@pytest.mark.parametrize("w", [0.0, 0.01])
+def test_unbounded_problem_is_a_status(solver, w):
     """Only a tangential balance, no load: normal forces can grow forever, Psi -> -inf."""
     G = np.array([[1.0, 0.0, -1.0, 0.0]])
-    with pytest.raises(ForceDistributionError):
-        optimal_contact_forces(G, np.array([10.0]), 0.8, 0.01, solver=solver)
+    sol = optimal_contact_forces(G, np.array([10.0]), 0.8, w, solver=solver)
+    assert sol.status == "unbounded"
+    assert sol.objective == -math.inf and np.all(np.isfinite(sol.f))
 
 
-@pytest.mark.parametrize("seed", range(4))
-def test_numpy_kernel_agrees_with_generated_kernel(monkeypatch, seed):
-    """Large problems take the NumPy path; force it on small ones and compare."""
-    from roburoc_driver.solvers import forces_fast
+def test_unbounded_with_w_zero_only():
+    """Spatial, the normal forces tied to the tangential ones (f_N,i = 2 f_T1,i + const): with
+    w > 0 the quadratic term bounds them; with w = 0 they grow inside the cones."""
+    cols = []
+    for x in (-0.5, 0.5):
+        p = np.array([x, 0.0, -0.2])
+        cols += [np.r_[e, np.cross(p, e)] for e in np.eye(3)]
+    G6 = np.array(cols).T  # wrench rows of two contacts
+    G = np.vstack([G6[[1, 3, 5]], [[2.0, 0, -1, 0, 0, 0], [0, 0, 0, 2.0, 0, -1]]])
+    g = np.array([0.0, 0.0, 0.0, -100.0, -100.0])  # f_N,i = 2 f_T1,i + 100
+    assert optimal_contact_forces(G, g, 0.8, 0.05, spatial=True).status == "optimal"
+    ref = optimal_contact_forces(G, g, 0.8, 0.05, spatial=True, solver="reference")
+    assert ref.status == "optimal"
+    assert optimal_contact_forces(G, g, 0.8, 0.0, spatial=True).status == "unbounded"
 
-    G, g, mu, w, spatial, c = _seeded_problem(np.random.default_rng(seed))
-    generated = optimal_contact_forces(G, g, mu, w, spatial=spatial, f_t_max=c)
-    monkeypatch.setattr(forces_fast, "_PY_MAX_Q", 0)
-    vectorised = optimal_contact_forces(G, g, mu, w, spatial=spatial, f_t_max=c)
-    assert generated.status == vectorised.status == "optimal"
-    assert vectorised.objective == pytest.approx(generated.objective, abs=1e-9)
-    np.testing.assert_allclose(vectorised.f, generated.f, atol=1e-6 * np.abs(generated.f).max())
-    B = forces_fast._Barrier  # the rounding fallback rebuilds the kernel rows in NumPy
-    k, d = G.shape[1] // (3 if spatial else 2), 3 if spatial else 2
-    f0, N, _ = forces_fast._nullspace(G, g)
-    p = N.shape[1]
-    Nk, F0 = N.reshape(k, d, p), f0.reshape(k, d)
-    Q, lin = np.eye(p) * 1e-6, np.zeros(p)
-    ca = None if c is None else np.asarray(c, dtype=float)
-    monkeypatch.setattr(forces_fast, "_PY_MAX_Q", 10)
-    barrier = B(F0, Nk, mu, ca, Q, lin, shift=False)
-    y = ((vectorised.f - f0) @ N).tolist()
-    step_py, lam_py = barrier.newton(y)
-    rebuilt = B.from_rows(barrier.rows, d, p, c is not None, barrier.Q, barrier.lin)
-    for other in (barrier._numpy(), rebuilt._numpy()):
-        step_np, lam_np = other.newton(y)
-        np.testing.assert_allclose(step_py, step_np, rtol=1e-8, atol=1e-9)
-        assert lam_py == pytest.approx(lam_np, rel=1e-8)
+
+def test_iteration_budget_is_a_status(monkeypatch):
+    G, g = flat_three_wheels(), np.array([0.5 * 0.6 * 1700.0, 1700.0, 0.0])
+    assert optimal_contact_forces(G, g, 0.6, 0.2, max_iter=1).status == "iteration_limit"
+    monkeypatch.setattr(forces_fast, "MAX_ITER", 1)
+    sol = optimal_contact_forces(G, g, 0.6, 0.2)
+    assert sol.status == "iteration_limit" and not np.any(sol.f)
+    monkeypatch.setattr(forces_fast, "MAX_ITER", 200)
+    check_kkt(optimal_contact_forces(G, g, 0.6, 0.2), G, g, 0.6, 0.2, 2)
 
 
 def test_warm_start_does_not_change_the_answer():
     rng = np.random.default_rng(5)
-    G, g, mu, w, spatial, c = _seeded_problem(rng)
-    cold = optimal_contact_forces(G, g, mu, w, spatial=spatial, f_t_max=c)
-    other = _seeded_problem(np.random.default_rng(6))
-    for ws in (
-        cold.f * 1.02,
-        np.zeros_like(cold.f),
-        rng.normal(size=cold.f.size) * 1e3,
-        np.resize(other[0][0], cold.f.size),
-    ):
-        warm = optimal_contact_forces(G, g, mu, w, spatial=spatial, f_t_max=c, warm_start=ws)
-        assert warm.status == "optimal"
-        assert warm.objective == pytest.approx(cold.objective, abs=1e-9)
-    near = optimal_contact_forces(G, g, mu, w, spatial=spatial, f_t_max=c, warm_start=cold.f)
-    assert near.iterations <= 2
+    G, mu, w = flat_three_wheels(), 0.7, 0.01
+    G = np.vstack([G, rng.normal(size=(1, 6))])
+    f_true = np.array([50.0, 600.0, -30.0, 500.0, 80.0, 700.0])
+    g = G @ f_true
+    cold = optimal_contact_forces(G, g, mu, w)
+    for ws in (cold.f * 1.02, np.zeros(6), rng.normal(size=6) * 1e3, cold.f[::-1].copy()):
+        warm = optimal_contact_forces(G, g, mu, w, warm_start=ws)
+        assert warm.objective == pytest.approx(cold.objective, rel=1e-9, abs=1e-9)
+    assert optimal_contact_forces(G, g, mu, w, warm_start=cold.f).iterations <= 2
 
 
 @pytest.mark.parametrize("solver", ["fast", "reference"])
-def test_torque_limit_is_respected(solver):
-    G, mu, weight = flat_three_wheels(), 0.8, 1700.0
+def test_torque_limit_is_hard_and_exact(solver):
+    G, mu, w, weight = flat_three_wheels(), 0.8, 0.002, 1700.0
     g = np.array([0.5 * mu * weight, weight, 0.0])
-    free = optimal_contact_forces(G, g, mu, 0.002, solver=solver)
+    free = optimal_contact_forces(G, g, mu, w, solver=solver)
+    loose = np.abs(free.f[0::2]) * 1.01
+    same = optimal_contact_forces(G, g, mu, w, solver=solver, f_t_max=loose)
+    assert same.objective == pytest.approx(free.objective, rel=1e-7, abs=1e-7)  # no barrier
     limit = np.array([0.5 * abs(free.f[0]), 1e4, 1e4])  # halve the front wheel's traction
-    capped = optimal_contact_forces(G, g, mu, 0.002, solver=solver, f_t_max=limit)
-    assert free.status == capped.status == "optimal"
-    assert abs(free.f[0]) > limit[0]  # the limit binds
-    assert abs(capped.f[0]) < limit[0]
-    np.testing.assert_allclose(G @ capped.f, g, atol=1e-6)
+    capped = optimal_contact_forces(G, g, mu, w, solver=solver, f_t_max=limit)
+    assert capped.ok and capped.f[0] == pytest.approx(np.sign(free.f[0]) * limit[0], rel=1e-7)
+    check_kkt(capped, G, g, mu, w, 2, t1_rows(6, 2), limit)
     other = optimal_contact_forces(
-        G, g, mu, 0.002, f_t_max=limit, solver="reference" if solver == "fast" else "fast"
+        G, g, mu, w, f_t_max=limit, solver="reference" if solver == "fast" else "fast"
     )
-    assert capped.objective == pytest.approx(other.objective, abs=1e-6)
-    too_low = optimal_contact_forces(G, g, mu, 0.002, solver=solver, f_t_max=100.0)
+    assert capped.objective == pytest.approx(other.objective, rel=1e-6, abs=1e-6)
+    too_low = optimal_contact_forces(G, g, mu, w, solver=solver, f_t_max=100.0)
     assert too_low.status == "infeasible"  # 3 x 100 N < the 680 N demanded
+
+
+def test_wheel_with_two_contacts_is_limited_on_its_sum():
+    """Middle wheel against a face: two contacts, one torque; |f_T,mid + f_T,face| <= c."""
+    # The face contact at (0.2, -0.134): tangent up, normal pointing back (-x).
+    G = np.column_stack([flat_three_wheels(), [0.0, 1.0, -0.2], [-1.0, 0.0, 0.134]])
+    g = np.array([300.0, 1700.0, 0.0])
+    L = np.zeros((1, 8))
+    L[0, [2, 6]] = 1.0  # the middle wheel's torque / r
+    free = optimal_contact_forces(G, g, 0.8, 0.002)
+    c = 0.7 * abs(L[0] @ free.f)
+    capped = optimal_contact_forces(G, g, 0.8, 0.002, limits=(L, np.array([c])))
+    ref = optimal_contact_forces(G, g, 0.8, 0.002, limits=(L, np.array([c])), solver="reference")
+    assert capped.ok and ref.ok
+    assert abs(L[0] @ capped.f) == pytest.approx(c, rel=1e-7)
+    assert capped.objective <= ref.objective + 1e-6 * max(1.0, abs(ref.objective))
+    check_kkt(capped, G, g, 0.8, 0.002, 2, L, np.array([c]))
+    lam = capped.limit_multipliers
+    assert lam.shape == (1,) and lam[0] * (L[0] @ capped.f) > 0  # binding, pushing back
 
 
 def test_quasi_static_max_step_is_non_decreasing_in_mu():
