@@ -45,7 +45,7 @@ from roburoc_driver.solvers.forces import ForceDistributionError, optimal_contac
 
 STATUS_OPTIMAL = 0.0  # Command.info["status"]: numbers, the log takes floats only
 STATUS_INFEASIBLE = 1.0
-STATUS_ERROR = 2.0  # solver raised (non-convergence or malformed input)
+STATUS_ERROR = 2.0  # solver raised (malformed input, reference failure)
 
 FALLBACK_NONE = 0.0  # Command.info["fallback"]
 FALLBACK_RELAXED_MU = 1.0  # infeasible at mu: optimum for a larger mu (info "mu_used")
@@ -213,7 +213,7 @@ class OptimalCrossingController:
             )
         except (ForceDistributionError, ValueError):
             return None, STATUS_ERROR, 0, 0.0
-        if not sol.ok:
+        if not sol.ok:  # infeasible, unbounded or out of iterations: no distribution to use
             return None, STATUS_INFEASIBLE, sol.iterations, sol.solve_time_s
         f = np.zeros(6)
         f[cols] = sol.f
