@@ -46,6 +46,7 @@ RANK_TOL = 1e-12  # pivot below which (rows unit length) G is taken as rank defi
 CENTRED = 1e-6  # phase I: squared decrement of a centred point
 PH1_GAP = 1e-10  # phase I: gap nu / tau below which no margin is left
 T_STEP = 10.0  # growth of the quadratic term's weight along the cold-start path
+WARM_T0 = 1e-2  # quadratic weight where the path starts from a moved warm start
 NU_END = 1e-4  # weight of the limits' barrier where the cold-start path hands over
 
 
@@ -671,8 +672,10 @@ def _start(z, f, f0, N, Ln, LN, bn, ws, d, mu, face, wk):
     """A feasible start: the warm start (on the limits it touches, then plain), else the
     least-norm solution or "every normal force 1" (projected), or the warm start moved a
     little towards one of them.  Returns (found, na, near): ``near`` when the start is the
-    warm start or close to it; when nothing is found (z, f) is the last try, the projected
-    warm start if there is one (then ``near``: phase I should stay close to it)."""
+    (projected) warm start itself; when nothing is found (z, f) is the last try, the projected
+    warm start if there is one (then ``near``: phase I should stay close to it).  A warm start
+    that had to be moved is not trusted to be near the optimum in Psi (a heavy ``w S`` makes
+    small moves costly): the caller follows the cold-start path from it."""
     W, Wsg, inW = face
     n, p = N.shape
     warm = ws.shape[0] == n and np.all(np.isfinite(ws))
@@ -702,7 +705,7 @@ def _start(z, f, f0, N, Ln, LN, bn, ws, d, mu, face, wk):
             if _admissible(ft, Ln, bn, d, mu):
                 z[:] = (1.0 - theta) * zw + theta * z
                 f[:] = ft
-                return True, 0, True
+                return True, 0, False
     if not found and warm:  # phase I from the warm start, kept close to it
         z[:], f[:] = zw, fw
         return False, 0, True
@@ -768,6 +771,7 @@ def solve(G, g, mu, w, d, ws, L, b, max_iter, f_out, lam_out, info):
     z, f = np.zeros(p), np.empty(n)
     W, Wsg, inW = np.zeros(nl, np.int64), np.zeros(nl), np.zeros(nl, np.bool_)
     ok, na, near = _start(z, f, f0, N, Ln, LN, bn, ws / S, d, mu, (W, Wsg, inW), wk)
+    moved = ws.shape[0] == n and not (near and ok)
     iters = 0
     if not ok:
         status, iters = _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, near, max_iter, 0, wk)
@@ -775,7 +779,10 @@ def solve(G, g, mu, w, d, ws, L, b, max_iter, f_out, lam_out, info):
         if status != OPTIMAL:
             return status
     w2 = (w * S) ** 2
-    t = 1.0 if near else min(1.0, 1.0 / max(w2, 1e-300))
+    t = min(1.0, 1.0 / max(w2, 1e-300))  # the cold-start path ...
+    if moved:  # ... shortened from a warm start that had to be moved
+        t = max(t, WARM_T0)
+    t = 1.0 if near and ok else t
     status, iters, na = _phase2(
         z, f, N, Bt, Ln, LN, bn, (W, Wsg, inW, na), d, mu, w2, t, max_iter, iters, wk
     )
