@@ -37,7 +37,7 @@ import numpy as np
 
 OPTIMAL, INFEASIBLE, RUNAWAY, ITERATION_LIMIT, RUNAWAY_PHASE1 = 0, 1, 2, 3, 4
 
-DEC_TOL = 1e-13  # squared Newton decrement ending a face's iteration (Psi - Psi* ~ DEC_TOL / 2)
+DEC_TOL = 1e-13  # squared decrement, relative to max(1, Psi), ending a face (Psi - Psi* ~ dec / 2)
 QUAD_REGION = 1e-9  # squared decrement below which a full step is taken without Armijo test
 ARMIJO = 0.01
 RUNAWAY_SCALE = 1e9  # |f| / S beyond which the iterates are running away
@@ -48,6 +48,9 @@ PH1_GAP = 1e-10  # phase I: gap nu / tau below which no margin is left
 T_STEP = 10.0  # growth of the quadratic term's weight along the cold-start path
 WARM_T0 = 1e-2  # quadratic weight where the path starts from a moved warm start
 NU_END = 1e-4  # weight of the limits' barrier where the cold-start path hands over
+PH1_RADIUS = 1e7  # phase I keeps |f| / S below this (barrier): bounded, so it cannot run
+# away along a cone's boundary (internal forces growing in the null space) instead of
+# lowering s; a feasible point needing forces 1e7 times the load scale is not one to use.
 
 
 @numba.njit(cache=True)
@@ -170,6 +173,25 @@ def _limit_barrier(Lf, s, b):
             return np.inf
         total -= math.log(e1) + math.log(e2)
     return total
+
+
+@numba.njit(cache=True)
+def _norm_barrier(f):
+    """Phase I: ``-log(R^2 - |f|^2)``; inf outside the ball."""
+    D = PH1_RADIUS * PH1_RADIUS - f @ f
+    return -math.log(D) if D > 0.0 else np.inf
+
+
+@numba.njit(cache=True)
+def _assemble_norm(f, N, p, H, grad):
+    """Add the ball barrier's gradient and Hessian over z (N orthonormal: N^T N = I)."""
+    D = PH1_RADIUS * PH1_RADIUS - f @ f
+    u = N.T @ f
+    for r in range(p):
+        grad[r] += 2.0 * u[r] / D
+        H[r, r] += 2.0 / D
+        for c in range(r, p):
+            H[r, c] += 4.0 * u[r] * u[c] / (D * D)
 
 
 @numba.njit(cache=True)
@@ -475,7 +497,10 @@ def _center(z, f, N, Bt, Ln, LN, bn, face, d, mu, w2, nu, max_iter, iters, wk):
             W[na], Wsg[na], inW[jb] = jb, sb, True
             na += 1
             continue
-        if dec <= DEC_TOL or (alpha == 0.0 and dec < QUAD_REGION):
+        # Relative to Psi: near a large optimum (heavy w S) rounding in the gradient keeps
+        # the decrement above any absolute floor while the steps no longer move f.
+        scale = max(1.0, abs(val))
+        if dec <= DEC_TOL * scale or (alpha == 0.0 and dec < QUAD_REGION * scale):
             jmin = _worst_multiplier(lam, na)
             if jmin < 0:
                 return OPTIMAL, iters, na
@@ -491,7 +516,7 @@ def _center(z, f, N, Bt, Ln, LN, bn, face, d, mu, w2, nu, max_iter, iters, wk):
 
 @numba.njit(cache=True)
 def _ph1_value(f, s, Lf, tau, bn, d, mu):
-    return tau * s + psi(f, d, mu, 0.0, s) + _limit_barrier(Lf, s, bn)
+    return tau * s + psi(f, d, mu, 0.0, s) + _limit_barrier(Lf, s, bn) + _norm_barrier(f)
 
 
 @numba.njit(cache=True)
@@ -528,7 +553,7 @@ def _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, near, max_iter, iters, wk):
     q, nl = p + 1, bn.shape[0]
     Lf, dLf, Lft = Ln @ f, np.zeros(nl), np.zeros(nl)
     s = _ph1_margin(f, Lf, bn, d, mu)
-    nu = 2.0 * (n // d + nl)
+    nu = 2.0 * (n // d + nl) + 1.0  # + 1: the ball
     if near:
         s += max(abs(s), 1e-3)
         tau = nu / max(abs(s), 1e-3)
@@ -539,6 +564,7 @@ def _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, near, max_iter, iters, wk):
     while iters < max_iter:
         _assemble(f, s, q, Bt, d, mu, 0.0, H, grad, wv, gv, Pt, c3)
         _assemble_limits(Lf, s, LN, bn, 1.0, q, H, grad)
+        _assemble_norm(f, N, p, H, grad)
         grad[p] += tau
         dec = _direction(H, grad, q, A, 0, C, dz, lam, Y, h, Sm, rhs)
         if dec < 0.0:  # rounding broke the factorisation: a feasible point will do
