@@ -41,6 +41,7 @@ from roburoc_driver.model.kinetostatics import (
 from roburoc_driver.model.params import Params, build_section, extra_section
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.planning.paths import Path
+from roburoc_driver.solvers import forces_fast
 from roburoc_driver.solvers.forces import ForceDistributionError, optimal_contact_forces
 
 STATUS_OPTIMAL = 0.0  # Command.info["status"]: numbers, the log takes floats only
@@ -166,6 +167,7 @@ class OptimalCrossingController:
         # Two wheels per planar contact, each below the margin of its peak torque.
         self.f_t_max = 2.0 * self.cp.torque_margin * self.peak / self.geom.r
         self.schedule = _SpeedSchedule(path, self.cp)
+        forces_fast.warm_up()  # compile (or load) the kernel now, not in the first tick
         self.integral = 0.0  # N, integral part of the PI force (explicit state)
         self.warm: np.ndarray | None = None  # last optimal f (6,), warm start
         self.last_ft: np.ndarray | None = None  # last feasible f_T per module (3,)
