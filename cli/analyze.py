@@ -8,32 +8,14 @@ from pathlib import Path as FsPath
 
 import click
 
-from cli.common import handle_errors, params_option, print_json
+from cli.common import handle_errors, params_option, parse_list, print_json
 
 
 @click.group()
 def analyze() -> None:
-    """Experiments: `tracking` (controllers against speeds), `traction` (ellipses over a
-    step)."""
-
-
-def parse_list(text: str, what: str) -> list[float]:
-    """``0.3,0.5,0.8`` or ``START:STOP:STEP`` (inclusive)."""
-    from roburoc_driver.errors import ConfigError
-
-    try:
-        if ":" in text:
-            a, b, c = (float(x) for x in text.split(":"))
-            if c <= 0 or b < a:
-                raise ValueError
-            n = int(round((b - a) / c)) + 1
-            return [round(a + i * c, 10) for i in range(n)]
-        values = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise ConfigError(f"bad {what} {text!r}: expected A,B,C or START:STOP:STEP") from None
-    if not values:
-        raise ConfigError(f"bad {what} {text!r}: empty")
-    return values
+    """Experiments judged by ground truth or the quasi-static model: `tracking` (controllers
+    x speeds), `traction` (ellipses and sigma over a step), `step` (one crossing) and
+    `clearance` (largest step against mu)."""
 
 
 def _tracking_run(
@@ -46,7 +28,7 @@ def _tracking_run(
     bus: str | None = None,
 ) -> dict:
     """One lockstep run in a worker process (its own emulator child)."""
-    from cli.simrun import SimSetup, choose_bus, simulate
+    from roburoc_driver.experiments.simrun import SimSetup, choose_bus, simulate
     from roburoc_driver.loop import RunConfig
     from roburoc_driver.model.params import load_params
     from roburoc_driver.model.terrain import parse_scene
@@ -118,9 +100,9 @@ def tracking(
     """Each controller at each speed in lockstep on the same scene and path; lateral and
     heading error, torque total variation (chattering) and completion from ground truth; a
     PNG overlays the true paths."""
-    from cli.simrun import make_run_dir
     from roburoc_driver.control.registry import controller_names
     from roburoc_driver.errors import ConfigError
+    from roburoc_driver.experiments.simrun import make_run_dir
     from roburoc_driver.model.params import load_params
     from roburoc_driver.model.terrain import parse_scene
     from roburoc_driver.planning.paths import parse_path
@@ -140,7 +122,7 @@ def tracking(
             )
     n_jobs = jobs or os.cpu_count() or 1
     if bus:
-        from cli.simrun import choose_bus
+        from roburoc_driver.experiments.simrun import choose_bus
 
         choose_bus(bus)  # validated now, not in a worker
         n_jobs = 1  # one named bus: runs in parallel would hear each other's nodes
@@ -186,7 +168,7 @@ def _plot(rows: list[dict], path: object, out: FsPath, scene: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from roburoc_driver.analysis.truth import load_truth
+    from roburoc_driver.experiments.truth import load_truth
     from roburoc_driver.model.terrain import parse_scene
 
     fig, ax = plt.subplots(figsize=(12, 5))

@@ -8,9 +8,8 @@ from pathlib import Path as FsPath
 
 import click
 
-from cli.analyze import parse_list
 from cli.analyze_step import CROSSING_CONTROLLERS
-from cli.common import handle_errors, params_option, print_json
+from cli.common import handle_errors, params_option, parse_list, print_json
 
 H_MAX_OVER_R = 1.4  # upper end of the bisection, in wheel radii
 
@@ -20,7 +19,7 @@ def _bisect_worker(
 ) -> dict:
     """One controller's bisection at one mu: sequential lockstep runs in this worker."""
     from cli.analyze_step import run_crossing
-    from roburoc_driver.analysis.crossing import bisect_clearance
+    from roburoc_driver.experiments.crossing import bisect_clearance
     from roburoc_driver.model.params import load_params
 
     r = load_params(params_file).geometry.wheel_radius
@@ -65,7 +64,7 @@ def clearance(
     import json
 
     from roburoc_driver.errors import ConfigError
-    from roburoc_driver.model.kinetostatics import quasi_static_max_step
+    from roburoc_driver.experiments.quasistatic import quasi_static_max_step
     from roburoc_driver.model.params import load_params
 
     params = load_params(params_file)
@@ -77,7 +76,7 @@ def clearance(
     n_jobs = jobs or os.cpu_count() or 1
     if n_jobs < 1:
         raise ConfigError("--jobs must be >= 1")
-    from cli.simrun import make_run_dir
+    from roburoc_driver.experiments.simrun import make_run_dir
 
     base = make_run_dir(out, "clearance-")
     results: dict[tuple[float, str], dict] = {}

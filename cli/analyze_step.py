@@ -44,9 +44,9 @@ def run_crossing(
     duration: float = CROSSING_DURATION,
 ) -> dict:
     """One lockstep crossing with its own emulator child (safe in a worker process)."""
-    from cli.simrun import SimSetup, choose_bus, simulate
-    from roburoc_driver.analysis.crossing import crossing_metrics
-    from roburoc_driver.analysis.truth import load_truth
+    from roburoc_driver.experiments.crossing import crossing_metrics
+    from roburoc_driver.experiments.simrun import SimSetup, choose_bus, simulate
+    from roburoc_driver.experiments.truth import load_truth
     from roburoc_driver.loop import RunConfig
     from roburoc_driver.model.params import load_params
     from roburoc_driver.model.terrain import parse_scene
@@ -98,9 +98,9 @@ def plot_traction(run_dir: FsPath, mu: float, title: str, out: FsPath) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from roburoc_driver.analysis.crossing import traction_ratios
-    from roburoc_driver.analysis.truth import load_truth
-    from roburoc_driver.control.types import WHEELS
+    from roburoc_driver.experiments.crossing import traction_ratios
+    from roburoc_driver.experiments.truth import load_truth
+    from roburoc_driver.vocabulary import WHEELS
 
     truth = load_truth(run_dir / "emulator.mcap")
     ratios = traction_ratios(truth)
@@ -150,7 +150,7 @@ def step(
         raise ConfigError("--height must be in [0, 1] m")
     if not (math.isfinite(mu) and 0.0 < mu <= 3.0):
         raise ConfigError("--mu must be in (0, 3]")
-    from cli.simrun import make_run_dir
+    from roburoc_driver.experiments.simrun import make_run_dir
 
     d = make_run_dir(out, "step-")
     row = run_crossing(params_file, height, mu, controller, str(d / "run"))

@@ -41,8 +41,8 @@ def loop(
 ) -> None:
     """Lateness p50/p99/max and overruns of the realtime loop at 100 Hz and 500 Hz, and the
     lockstep real-time factor at 100 Hz, each against a fresh emulator process."""
-    from cli.simrun import SimSetup, choose_bus, simulate
     from roburoc_driver.errors import ConfigError
+    from roburoc_driver.experiments.simrun import SimSetup, choose_bus, simulate
     from roburoc_driver.loop import RunConfig
     from roburoc_driver.model.params import load_params
     from roburoc_driver.planning.paths import parse_path

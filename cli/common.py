@@ -134,3 +134,20 @@ def _run_options(fn: Callable[..., Any], scene: str, path: str) -> Callable[...,
 
 def print_json(obj: Any) -> None:
     click.echo(json.dumps(obj, indent=None, sort_keys=True))
+
+
+def parse_list(text: str, what: str) -> list[float]:
+    """``0.3,0.5,0.8`` or ``START:STOP:STEP`` (inclusive)."""
+    try:
+        if ":" in text:
+            a, b, c = (float(x) for x in text.split(":"))
+            if c <= 0 or b < a:
+                raise ValueError
+            n = int(round((b - a) / c)) + 1
+            return [round(a + i * c, 10) for i in range(n)]
+        values = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError(f"bad {what} {text!r}: expected A,B,C or START:STOP:STEP") from None
+    if not values:
+        raise ConfigError(f"bad {what} {text!r}: empty")
+    return values

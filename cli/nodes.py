@@ -36,7 +36,8 @@ def nodes(bus: str | None, params_file: str | None, listen: float, as_json: bool
     from roburoc_driver.bus import open_bus, resolve_bus_spec
     from roburoc_driver.errors import ConfigError
     from roburoc_driver.model.params import load_params
-    from roburoc_driver.network import NMT_STATE_NAMES, Master
+    from roburoc_driver.network import Master
+    from roburoc_driver.protocol.nmt import NMT_STATE_NAMES
 
     if not 0.1 <= listen <= 60:
         raise ConfigError("--listen must be in [0.1, 60] s")

@@ -62,8 +62,8 @@ def sim(
     summary (errors from ground truth). Exit codes: 0 done, 1 failed, 2 bad option or file,
     3 ended in a safe stop.
     """
-    from cli.simrun import SimSetup, choose_bus, make_run_dir, simulate
     from firmware_emulator.emulator import parse_fault
+    from roburoc_driver.experiments.simrun import SimSetup, choose_bus, make_run_dir, simulate
     from roburoc_driver.loop import RunConfig
     from roburoc_driver.model.params import load_params
     from roburoc_driver.model.terrain import parse_scene

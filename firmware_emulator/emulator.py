@@ -8,7 +8,6 @@ serves on 127.0.0.1 (never another address); any number of clients (the driver,
 from __future__ import annotations
 
 import logging
-import random
 import sys
 import threading
 import time
@@ -19,6 +18,7 @@ import can
 import canopen
 
 from firmware_emulator.clock import LockstepGate, RealtimePacer
+from firmware_emulator.context import EmulatorContext
 from firmware_emulator.nodes.base import FirmwareNode
 from firmware_emulator.nodes.drive import DriveFirmware
 from firmware_emulator.nodes.sensors import (
@@ -36,6 +36,7 @@ from roburoc_driver.logs.mcap_log import McapLog
 from roburoc_driver.logs.schemas import EMULATOR_EVENT_SCHEMA, TRUTH_SCHEMA
 from roburoc_driver.model.params import Params
 from roburoc_driver.model.terrain import Scene
+from roburoc_driver.protocol.nmt import COB_HEARTBEAT, COB_SYNC, NODE_ID_MASK
 from roburoc_driver.protocol.nodes import NODES, resolve_node
 
 log = logging.getLogger(__name__)
@@ -72,24 +73,9 @@ class _Network(canopen.Network):
         self._silenced = silenced
 
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
-        if can_id & 0x7F in self._silenced and can_id != 0x80:
+        if can_id & NODE_ID_MASK in self._silenced and can_id != COB_SYNC:
             return
         super().send_message(can_id, data, remote)
-
-
-class EmulatorContext:
-    def __init__(self, params: Params, clock: str) -> None:
-        self.params = params
-        self.clock = clock
-        self.world: World | None = None
-        self.silenced_ids: set[int] = set()
-
-    def now(self) -> float:
-        """Emulator time: simulated seconds (equals wall seconds in realtime)."""
-        return self.world.t if self.world is not None else 0.0
-
-    def rng(self, node_id: int) -> random.Random:
-        return random.Random(self.params.physics.seed * 1000 + node_id)
 
 
 class Emulator:
@@ -146,17 +132,16 @@ class Emulator:
     def _make_nodes(self) -> list[FirmwareNode]:
         nodes: list[FirmwareNode] = []
         for spec in NODES:
-            i = spec.node_id
             if spec.device_type == "drive":
-                nodes.append(DriveFirmware(spec, self.ctx, wheel=i - 1))
+                nodes.append(DriveFirmware(spec, self.ctx, wheel=spec.index))
             elif spec.device_type == "pump":
                 nodes.append(PumpFirmware(spec, self.ctx))
             elif spec.device_type == "inclinometer":
-                nodes.append(InclinometerFirmware(spec, self.ctx, module=i - 8))
+                nodes.append(InclinometerFirmware(spec, self.ctx, module=spec.index))
             elif spec.device_type == "ultrasonic":
-                nodes.append(UltrasonicFirmware(spec, self.ctx, front=i == 11))
+                nodes.append(UltrasonicFirmware(spec, self.ctx, front=spec.front))
             elif spec.device_type == "bumper":
-                nodes.append(BumperFirmware(spec, self.ctx, front=i == 13))
+                nodes.append(BumperFirmware(spec, self.ctx, front=spec.front))
             elif spec.device_type == "imu":
                 nodes.append(ImuFirmware(spec, self.ctx))
             else:
@@ -173,10 +158,11 @@ class Emulator:
         self.bus = self._open_bus()
         self.network = _Network(self.bus, self.ctx.silenced_ids)
         self.nodes = self._make_nodes()
+        self.by_id = {node.spec.node_id: node for node in self.nodes}
         for node in self.nodes:
             node.attach(self.network)
-        self.network.subscribe(0x80, self._on_sync)
-        master = 0x700 + self.params.bus.master_node_id
+        self.network.subscribe(COB_SYNC, self._on_sync)
+        master = COB_HEARTBEAT + self.params.bus.master_node_id
         self.network.subscribe(master, self._on_master_heartbeat)
         self.network.notifier = can.Notifier(self.bus, self.network.listeners, 0.5)
         for node in self.nodes:
@@ -221,7 +207,7 @@ class Emulator:
             for node in self.nodes:
                 node.service(now)
             for fault in list(self.faults):
-                node = self.nodes[fault.node_id - 1]
+                node = self.by_id[fault.node_id]
                 if (
                     node.operational_since is not None
                     and self.ctx.now() - node.operational_since >= fault.at

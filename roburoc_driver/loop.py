@@ -19,10 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from roburoc_driver import safety
 from roburoc_driver.bus import BusSpec, open_bus
-from roburoc_driver.control import safety
 from roburoc_driver.control.registry import make_controller
-from roburoc_driver.control.types import Command, DriveMode, Estimate, Reference
 from roburoc_driver.devices.proxies import Devices, Snapshot, controlword_for
 from roburoc_driver.errors import ConfigError, NetworkError
 from roburoc_driver.estimation.fusion import Fusion
@@ -32,18 +31,11 @@ from roburoc_driver.model.terrain import Scene
 from roburoc_driver.network import EMCY_TEXT, Master, describe
 from roburoc_driver.planning.paths import Path
 from roburoc_driver.planning.planner import Planner, SpeedProfile
-from roburoc_driver.protocol.budget import every_nth_sync, measured_load_percent, own_rates
+from roburoc_driver.protocol.budget import measured_load_percent
 from roburoc_driver.protocol.cia402 import State402
-from roburoc_driver.protocol.nodes import (
-    DRIVE_IDS,
-    GNSS_ID,
-    IMU_ID,
-    INCLINOMETER_IDS,
-    PUMP_ID,
-    ULTRASONIC_IDS,
-)
-
-SYNC_COUNTER_MAX = 240  # CiA 301 synchronous counter overflow value
+from roburoc_driver.protocol.nodes import DRIVE_IDS
+from roburoc_driver.protocol.schedule import SyncSchedule, sync_counter
+from roburoc_driver.vocabulary import Command, DriveMode, Estimate, Reference
 
 
 @dataclass(frozen=True)
@@ -140,11 +132,7 @@ class Loop:
         self.result = RunResult()
         self._emcy: list[tuple[int, int]] = []
         master.emcy_callbacks.append(lambda node, code, reg: self._emcy.append((node, code)))
-        own = own_rates(params.sensors)
-        self.own_rate = [
-            (set(ULTRASONIC_IDS), every_nth_sync(own["ultrasonic"], cfg.rate_hz)),
-            ({GNSS_ID}, every_nth_sync(own["gnss"], cfg.rate_hz)),
-        ]
+        self.schedule = SyncSchedule.build(cfg.rate_hz, params.sensors.own_rates())
 
     def _event(self, t: float, kind: str, text: str, node: str | None = None) -> None:
         self.result.events.append({"t": t, "kind": kind, "text": text, "node": node})
@@ -197,13 +185,10 @@ class Loop:
             start = time.monotonic()
             lateness = 0.0 if lockstep else (start - deadline) * 1e3
             self.master.heartbeat()
-            counter = k % SYNC_COUNTER_MAX + 1
+            counter = sync_counter(k)
             self.master.send_sync(counter)
             t = n * T
-            expected = set(DRIVE_IDS) | {PUMP_ID, IMU_ID} | set(INCLINOMETER_IDS)
-            for nodes, nth in self.own_rate:
-                if (counter - 1) % nth == 0:
-                    expected |= nodes
+            expected = set(self.schedule.expected(counter))
             wait_until = 0.2 if lockstep else max(0.0, deadline + 0.5 * T - time.monotonic())
             t_wait = time.monotonic()
             missing = self.devices.wait_for(expected, wait_until) if expected else set()

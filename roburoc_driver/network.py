@@ -19,11 +19,20 @@ from canopen.sdo.exceptions import SdoError
 
 from roburoc_driver.errors import NetworkError
 from roburoc_driver.model.params import Params
-from roburoc_driver.protocol.budget import every_nth_sync, own_rates
+from roburoc_driver.protocol.nmt import (
+    COB_EMCY,
+    COB_HEARTBEAT,
+    COB_NMT,
+    COB_SYNC,
+    NMT_STATE_NAMES,
+    NmtCommand,
+    NmtState,
+    nmt_frame,
+)
 from roburoc_driver.protocol.nodes import NODES, NodeSpec, node_name
 from roburoc_driver.protocol.od import object_dictionary
+from roburoc_driver.protocol.schedule import SyncSchedule
 
-NMT_STATE_NAMES = {0: "INITIALISING", 4: "STOPPED", 5: "OPERATIONAL", 127: "PRE-OPERATIONAL"}
 EMCY_TEXT = {
     0x8130: "heartbeat of the master lost",
     0x8210: "PDO not processed (length error)",
@@ -100,8 +109,8 @@ class Master:
             node.sdo.RESPONSE_TIMEOUT = params.bus.sdo_timeout_s
             self.network.add_node(node)
             self.remote[spec.node_id] = node
-            self.network.subscribe(0x700 + spec.node_id, self._on_heartbeat)
-            self.network.subscribe(0x80 + spec.node_id, self._on_emcy)
+            self.network.subscribe(COB_HEARTBEAT + spec.node_id, self._on_heartbeat)
+            self.network.subscribe(COB_EMCY + spec.node_id, self._on_emcy)
         self.network.notifier = can.Notifier(bus, self.network.listeners, 0.5)
         self._next_heartbeat = 0.0
         self.tolerance = 1.0  # heartbeat limits x this (lockstep: see Master.for_lockstep)
@@ -119,18 +128,18 @@ class Master:
 
     # --- supervision ----------------------------------------------------------------------
     def _on_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
-        h = self.health[can_id - 0x700]
+        h = self.health[can_id - COB_HEARTBEAT]
         if not data:
             return
-        h.nmt_state = data[0] & 0x7F
+        h.nmt_state = data[0] & 0x7F  # bit 7: the toggle bit of node guarding
         h.last_heartbeat = time.monotonic()
-        if data[0] == 0:
+        if data[0] == NmtState.INITIALISING:  # the boot-up message
             h.booted = True
 
     def _on_emcy(self, can_id: int, data: bytearray, timestamp: float) -> None:
         if len(data) < 3:
             return
-        node = can_id - 0x80
+        node = can_id - COB_EMCY
         code = int.from_bytes(data[0:2], "little")
         if code == 0:
             return  # error reset / no error
@@ -145,7 +154,11 @@ class Master:
         return [h for h in self.health.values() if h.age(now) is None or h.age(now) > limit]
 
     def not_operational(self) -> list[NodeHealth]:
-        return [h for h in self.health.values() if h.nmt_state is not None and h.nmt_state != 5]
+        return [
+            h
+            for h in self.health.values()
+            if h.nmt_state is not None and h.nmt_state != NmtState.OPERATIONAL
+        ]
 
     # --- services -------------------------------------------------------------------------
     def send(self, can_id: int, data: bytes) -> None:
@@ -168,13 +181,15 @@ class Master:
     def send_sync(self, counter: int) -> None:
         """SYNC with the CiA 301 counter (1..240): nodes and driver agree on which SYNCs
         carry the every-Nth-SYNC TPDOs."""
-        self.network.send_message(0x80, bytes([counter]))
+        self.network.send_message(COB_SYNC, bytes([counter]))
 
-    def heartbeat(self, state: int = 5) -> None:
+    def heartbeat(self, state: int = NmtState.OPERATIONAL) -> None:
         """Master heartbeat, paced by the wall clock whatever the loop rate."""
         now = time.monotonic()
         if now >= self._next_heartbeat:
-            self.network.send_message(0x700 + self.params.bus.master_node_id, bytes([state]))
+            self.network.send_message(
+                COB_HEARTBEAT + self.params.bus.master_node_id, bytes([state])
+            )
             self._next_heartbeat = now + self.params.bus.heartbeat_ms / 1000.0
 
     # --- boot -----------------------------------------------------------------------------
@@ -186,7 +201,7 @@ class Master:
         for h in self.health.values():
             h.booted = False
         while True:
-            self.network.send_message(0x000, bytes([0x82, 0]))  # reset communication, all
+            self.network.send_message(COB_NMT, nmt_frame(NmtCommand.RESET_COMMUNICATION))
             resend = time.monotonic() + 1.0
             while time.monotonic() < min(resend, deadline):
                 if all(h.booted for h in self.health.values()):
@@ -211,18 +226,18 @@ class Master:
         progress("boot: identities match the EDS files; nodes configured by SDO")
         for h in self.health.values():
             h.nmt_state = None  # judge OPERATIONAL only from heartbeats sent after the start
-        self.network.send_message(0x000, bytes([0x01, 0]))  # start remote nodes, all
+        self.network.send_message(COB_NMT, nmt_frame(NmtCommand.START))
         deadline = time.monotonic() + 3 * self.params.bus.heartbeat_ms / 1000.0 + 0.2
         while time.monotonic() < deadline:
             self.heartbeat()
-            if all(h.nmt_state == 5 for h in self.health.values()):
+            if all(h.nmt_state == NmtState.OPERATIONAL for h in self.health.values()):
                 break
             time.sleep(0.005)
         else:
             late = [
                 f"{h.spec.name} ({h.spec.node_id}): {NMT_STATE_NAMES.get(h.nmt_state, h.nmt_state)}"
                 for h in self.health.values()
-                if h.nmt_state != 5
+                if h.nmt_state != NmtState.OPERATIONAL
             ]
             raise NetworkError(
                 "nodes did not report OPERATIONAL after the start: " + ", ".join(late)
@@ -266,9 +281,9 @@ class Master:
             ),
             ("cycle period", node.sdo[0x1006], int(round(period_s * 1e6))),
         ]
-        own = own_rates(self.params.sensors)
+        own = self.params.sensors.own_rates()
         if spec.device_type in own:
-            every = every_nth_sync(own[spec.device_type], 1.0 / period_s)
+            every = SyncSchedule.build(1.0 / period_s, own).tpdo1_type[spec.node_id]
             writes.append(("TPDO1 transmission type", node.sdo[0x1800][2], every))
         if spec.device_type == "drive":
             factor = node.object_dictionary[0x6072].factor
@@ -279,16 +294,10 @@ class Master:
         for what, var, value in writes:
             self._sdo(spec, f"write {what}", lambda v=var, x=value: setattr(v, "raw", x))
 
-    def set_drive_mode(self, mode: int) -> None:
-        for spec in NODES:
-            if spec.device_type == "drive":
-                var = self.remote[spec.node_id].sdo[0x6060]
-                self._sdo(spec, "write mode of operation", lambda v=var: setattr(v, "raw", mode))
-
     def stop_nodes(self) -> None:
         """Back to PRE-OPERATIONAL: no more PDOs; drives stop (they leave OPERATIONAL)."""
         with contextlib.suppress(can.CanError):
-            self.network.send_message(0x000, bytes([0x80, 0]))
+            self.network.send_message(COB_NMT, nmt_frame(NmtCommand.ENTER_PRE_OPERATIONAL))
 
     def close(self) -> None:
         if self.network.notifier is not None:

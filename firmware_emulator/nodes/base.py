@@ -12,21 +12,26 @@ import logging
 import struct
 import threading
 import time
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import canopen
 from canopen.nmt import NmtSlave
 
+from firmware_emulator.context import EmulatorContext
+from roburoc_driver.protocol.nmt import COB_HEARTBEAT, NmtCommand, NmtState
 from roburoc_driver.protocol.nodes import NodeSpec
 from roburoc_driver.protocol.od import object_dictionary
 from roburoc_driver.protocol.pdo import PdoLayout, pdo_layouts
-
-if TYPE_CHECKING:
-    from firmware_emulator.emulator import EmulatorContext
+from roburoc_driver.protocol.schedule import sync_due
 
 log = logging.getLogger(__name__)
 
-NMT_PREOP, NMT_OPERATIONAL, NMT_STOPPED, NMT_INIT = 127, 5, 4, 0
+
+_NMT_NEXT = {
+    NmtCommand.START: NmtState.OPERATIONAL,
+    NmtCommand.STOP: NmtState.STOPPED,
+    NmtCommand.ENTER_PRE_OPERATIONAL: NmtState.PRE_OPERATIONAL,
+}
 
 
 class _Nmt(NmtSlave):
@@ -46,13 +51,13 @@ class _Nmt(NmtSlave):
 
     def send_command(self, code: int) -> None:
         old = self._state
-        if code in (129, 130):  # reset node / reset communication
-            self._state = NMT_INIT
+        if code in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):
+            self._state = NmtState.INITIALISING
             self.firmware.on_reset()
-            self.network.send_message(0x700 + self.id, [0])  # boot-up
-            self._state = NMT_PREOP
-        elif code in (1, 2, 128):
-            self._state = {1: NMT_OPERATIONAL, 2: NMT_STOPPED, 128: NMT_PREOP}[code]
+            self.network.send_message(COB_HEARTBEAT + self.id, [NmtState.INITIALISING])  # boot-up
+            self._state = NmtState.PRE_OPERATIONAL
+        elif code in _NMT_NEXT:
+            self._state = _NMT_NEXT[code]
         if self._state != old:
             self.firmware.on_nmt(old, self._state)
 
@@ -109,7 +114,7 @@ class FirmwareNode:
                 network.subscribe(layout.cob_id, self._rpdo_handler(layout))
 
     def boot(self) -> None:
-        self.local.nmt.send_command(130)
+        self.local.nmt.send_command(NmtCommand.RESET_COMMUNICATION)
 
     @property
     def nmt_state(self) -> int:
@@ -117,7 +122,7 @@ class FirmwareNode:
 
     def _rpdo_handler(self, layout: PdoLayout) -> Any:
         def handler(can_id: int, data: bytearray, timestamp: float) -> None:
-            if self.nmt_state != NMT_OPERATIONAL or self.silenced:
+            if self.nmt_state != NmtState.OPERATIONAL or self.silenced:
                 return
             try:
                 values = layout.decode(bytes(data))
@@ -152,7 +157,7 @@ class FirmwareNode:
         """SYNC: actuate pending synchronous RPDOs, then send the synchronous TPDOs (with a
         SYNC counter, every Nth one is sent when (counter - 1) % N == 0, as the master
         expects; without, every Nth SYNC counted here)."""
-        if self.nmt_state != NMT_OPERATIONAL or self.silenced:
+        if self.nmt_state != NmtState.OPERATIONAL or self.silenced:
             return
         with self.lock:
             pending, self._pending = self._pending, {}
@@ -162,9 +167,7 @@ class FirmwareNode:
         for name, layout in self.layouts.items():
             if not name.startswith("tpdo"):
                 continue
-            ttype = self.tx_type[name]
-            n = counter - 1 if counter is not None else self.sync_count
-            if 1 <= ttype <= 240 and n % ttype == 0:
+            if sync_due(self.tx_type[name], counter, self.sync_count):
                 self.send_tpdo(layout)
 
     def send_tpdo(self, layout: PdoLayout) -> None:
@@ -193,7 +196,7 @@ class FirmwareNode:
         if self.silenced:
             return
         if self.heartbeat_ms and now_wall >= self._next_heartbeat:
-            self.network.send_message(0x700 + self.spec.node_id, [self.nmt_state])
+            self.network.send_message(COB_HEARTBEAT + self.spec.node_id, [self.nmt_state])
             self._next_heartbeat = now_wall + self.heartbeat_ms / 1000.0
         last = self.last_master_heartbeat
         if self.master_timeout_s and last is not None and now_wall - last > self.master_timeout_s:
@@ -221,7 +224,7 @@ class FirmwareNode:
         self.operational_since = None
 
     def on_nmt(self, old: int, new: int) -> None:
-        if new == NMT_OPERATIONAL:
+        if new == NmtState.OPERATIONAL:
             self.operational_since = self.ctx.now()
 
     def on_sdo_write(self, index: int, subindex: int, data: bytes) -> None:

@@ -15,11 +15,12 @@ import math
 import struct
 from typing import Any
 
-from firmware_emulator.nodes.base import NMT_OPERATIONAL, FirmwareNode
+from firmware_emulator.nodes.base import FirmwareNode
 from roburoc_driver.protocol.cia402 import State402, next_state, statusword
+from roburoc_driver.protocol.modes import DriveMode
+from roburoc_driver.protocol.nmt import NmtState
 
 S = State402
-MODE_CSV, MODE_CST = 9, 10
 EMCY_RPDO_TIMEOUT = 0x8250
 STOPPED_SPEED = 0.05  # rad/s: below this the wheel counts as standing
 
@@ -39,7 +40,7 @@ class DriveFirmware(FirmwareNode):
         self.integral = 0.0
         self.last_rpdo: float | None = None
         self.max_torque = d.peak_torque
-        self.mode = MODE_CSV
+        self.mode = DriveMode.CSV.value  # 0x6060 as written by the master
         self.speed = 0.0
         self._rng = ctx.rng(spec.node_id)
 
@@ -78,7 +79,7 @@ class DriveFirmware(FirmwareNode):
 
     def on_nmt(self, old: int, new: int) -> None:
         super().on_nmt(old, new)
-        if old == NMT_OPERATIONAL and self.state is S.OPERATION_ENABLED:
+        if old == NmtState.OPERATIONAL and self.state is S.OPERATION_ENABLED:
             with self.lock:
                 self.state = S.QUICK_STOP_ACTIVE  # leaving OPERATIONAL stops the drive
 
@@ -120,7 +121,7 @@ class DriveFirmware(FirmwareNode):
             brake = False
             if state is S.OPERATION_ENABLED:
                 limit = self.max_torque
-                if self.mode == MODE_CST:
+                if self.mode == DriveMode.CST.value:
                     cmd = self.target_torque
                 else:
                     err = self.target_velocity - w

@@ -6,7 +6,8 @@ import math
 from typing import Any
 
 from firmware_emulator.nodes.base import FirmwareNode
-from roburoc_driver.control.types import PumpMode
+from roburoc_driver.protocol.modes import PumpMode
+from roburoc_driver.protocol.nmt import NmtState
 
 
 class PumpFirmware(FirmwareNode):
@@ -114,7 +115,7 @@ class BumperFirmware(FirmwareNode):
         now = self.ctx.now()
         layout = self.layouts["tpdo1"]
         period = self.event_timer_ms["tpdo1"] / 1000.0
-        if self.nmt_state != 5 or self.silenced:
+        if self.nmt_state != NmtState.OPERATIONAL or self.silenced:
             self.pressed = pressed
             return
         # Event-driven TPDO: on change, and cyclically on the event timer.

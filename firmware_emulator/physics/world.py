@@ -23,9 +23,9 @@ with quiet_fds():  # pybullet prints its build time to stdout on import
 import contextlib
 
 from firmware_emulator.physics.robot import WHEEL_LINKS, robot_urdf
-from roburoc_driver.control.types import PumpMode
 from roburoc_driver.model.params import Geometry, Params
 from roburoc_driver.model.terrain import Scene
+from roburoc_driver.protocol.modes import PumpMode
 
 
 @dataclass

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from roburoc_driver.control.types import LEFT, Estimate
 from roburoc_driver.model.kinetostatics import (
     PlanarGeometry,
     Step,
@@ -24,6 +23,7 @@ from roburoc_driver.model.kinetostatics import (
 )
 from roburoc_driver.model.params import Params
 from roburoc_driver.solvers.forces import optimal_contact_forces
+from roburoc_driver.vocabulary import LEFT, Estimate
 
 
 def static_loads(params: Params) -> np.ndarray:

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import math
 
-from roburoc_driver.control.types import Command, DriveMode, Estimate, Reference
 from roburoc_driver.model.params import Params
 from roburoc_driver.planning.paths import Path
+from roburoc_driver.vocabulary import Command, DriveMode, Estimate, Reference
 
 
 class KinematicController:

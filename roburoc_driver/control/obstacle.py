@@ -26,7 +26,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from roburoc_driver.control.types import Command, DriveMode, Estimate, Reference
 from roburoc_driver.errors import ConfigError
 from roburoc_driver.model.kinetostatics import (
     PlanarConfig,
@@ -42,6 +41,7 @@ from roburoc_driver.model.params import Params, build_section, extra_section
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.planning.paths import Path
 from roburoc_driver.solvers.forces import ForceDistributionError, optimal_contact_forces
+from roburoc_driver.vocabulary import Command, DriveMode, Estimate, Reference
 
 STATUS_OPTIMAL = 0.0  # Command.info["status"]: numbers, the log takes floats only
 STATUS_INFEASIBLE = 1.0

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from roburoc_driver.control.types import Command, DriveMode, Estimate, Reference
 from roburoc_driver.errors import ConfigError
 from roburoc_driver.model.params import Params
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.planning.paths import Path
+from roburoc_driver.vocabulary import Command, DriveMode, Estimate, Reference
 
 
 class Controller(Protocol):

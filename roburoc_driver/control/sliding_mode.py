@@ -22,10 +22,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
-from roburoc_driver.control.types import LEFT, RIGHT, Command, DriveMode, Estimate, Reference
 from roburoc_driver.errors import ConfigError
 from roburoc_driver.model.dynamics import DynamicModel
 from roburoc_driver.model.params import Params, build_section, extra_section
+from roburoc_driver.vocabulary import LEFT, RIGHT, Command, DriveMode, Estimate, Reference
 
 # (net longitudinal force N, yaw moment N m, estimate) -> six wheel torques N m, FL..RR
 Allocator = Callable[[float, float, Estimate], tuple[float, ...]]

@@ -9,7 +9,6 @@ from __future__ import annotations
 import threading
 from dataclasses import dataclass
 
-from roburoc_driver.control.types import PumpMode
 from roburoc_driver.errors import ProtocolError
 from roburoc_driver.protocol.cia402 import (
     CW_QUICK_STOP,
@@ -18,6 +17,7 @@ from roburoc_driver.protocol.cia402 import (
     enable_controlword,
     state_from_statusword,
 )
+from roburoc_driver.protocol.modes import PumpMode
 from roburoc_driver.protocol.nodes import (
     BUMPER_IDS,
     DRIVE_IDS,

@@ -16,9 +16,10 @@ import math
 
 import numpy as np
 
-from roburoc_driver.control.types import LEFT, RIGHT, Estimate
 from roburoc_driver.devices.proxies import Snapshot
 from roburoc_driver.model.params import Params
+from roburoc_driver.protocol.nodes import IMU_ID
+from roburoc_driver.vocabulary import LEFT, RIGHT, Estimate
 
 
 class Fusion:
@@ -98,7 +99,7 @@ class Fusion:
         v_right = self.r * sum(w[i] for i in RIGHT) / 3
         u = (v_left + v_right) / 2
         pitch_mid = snap.inclinometers[1][1]
-        imu = self.use_imu and 15 in snap.received
+        imu = self.use_imu and IMU_ID in snap.received
         omega = snap.imu_yaw_rate if imu else (v_right - v_left) / self.track_eff
         self._predict(u * math.cos(pitch_mid), omega, dt, imu)
         if self.use_gnss and snap.gnss is not None:

@@ -8,10 +8,10 @@ import time
 from dataclasses import fields
 from pathlib import Path
 
-from roburoc_driver.control.types import Command, Estimate, Reference
 from roburoc_driver.devices.proxies import Snapshot
 from roburoc_driver.logs import schemas as S
 from roburoc_driver.logs.mcap_log import McapLog
+from roburoc_driver.vocabulary import Command, Estimate, Reference
 
 _ESTIMATE_FIELDS = tuple(f.name for f in fields(Estimate))
 _REFERENCE_FIELDS = tuple(f.name for f in fields(Reference))

@@ -25,9 +25,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from roburoc_driver.control.types import Command, DriveMode, Estimate, Reference
 from roburoc_driver.errors import ConfigError
 from roburoc_driver.model.params import Params, build_section
+from roburoc_driver.vocabulary import Command, DriveMode, Estimate, Reference
 
 
 @dataclass(frozen=True)

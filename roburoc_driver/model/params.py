@@ -87,6 +87,10 @@ class Sensors:
     gnss_noise: float
     gnss_rate_hz: float
 
+    def own_rates(self) -> dict[str, float]:
+        """Device types with a rate of their own (Hz): their TPDO runs every Nth SYNC."""
+        return {"ultrasonic": self.ultrasonic_rate_hz, "gnss": self.gnss_rate_hz}
+
 
 @dataclass(frozen=True)
 class Physics:

@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from roburoc_driver.control.types import Reference
 from roburoc_driver.planning.paths import Path
+from roburoc_driver.vocabulary import Reference
 
 
 @dataclass(frozen=True)

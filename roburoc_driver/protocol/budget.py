@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
-from roburoc_driver.model.params import Params, Sensors, load_params
 from roburoc_driver.protocol.nodes import NODES
 from roburoc_driver.protocol.pdo import pdo_layouts
+from roburoc_driver.protocol.schedule import SYNCHRONOUS, SyncSchedule
 
 
 def frame_bits_worst(dlc: int) -> int:
@@ -31,41 +32,35 @@ class BudgetLine:
         return self.frames_per_s * self.bits_per_frame
 
 
-def own_rates(sensors: Sensors) -> dict[str, float]:
-    """Sensors with a rate of their own; the driver sets their TPDO to every Nth SYNC."""
-    return {"ultrasonic": sensors.ultrasonic_rate_hz, "gnss": sensors.gnss_rate_hz}
-
-
-def every_nth_sync(own_hz: float, rate_hz: float) -> int:
-    """Transmission type (every Nth SYNC) closest to a sensor's own rate at ``rate_hz``."""
-    return min(max(1, round(rate_hz / own_hz)), 240)
-
-
-def traffic(rate_hz: float, params: Params | None = None) -> list[BudgetLine]:
-    """Every periodic frame on the bus at loop rate ``rate_hz`` (SYNC, PDOs, heartbeats)."""
-    p = params if params is not None else load_params()
-    own = own_rates(p.sensors)
+def traffic(
+    rate_hz: float, own_rates: Mapping[str, float], heartbeat_ms: float
+) -> list[BudgetLine]:
+    """Every periodic frame on the bus at loop rate ``rate_hz`` (SYNC, PDOs, heartbeats);
+    ``own_rates``: device type -> Hz of the sensors with a rate of their own
+    (``Sensors.own_rates()``), ``heartbeat_ms``: every node's and the master's heartbeat."""
+    schedule = SyncSchedule.build(rate_hz, own_rates)
     lines = [BudgetLine("SYNC", rate_hz, frame_bits_worst(1))]  # with the SYNC counter
     for node in NODES:
         for name, layout in pdo_layouts(node.device_type, node.node_id).items():
-            if layout.transmission_type == 0 or 1 <= layout.transmission_type <= 240:
-                if node.device_type in own and name.startswith("tpdo"):
-                    per_s = rate_hz / every_nth_sync(own[node.device_type], rate_hz)
-                else:
-                    per_s = rate_hz / max(layout.transmission_type, 1)
+            ttype = schedule.tpdo1_type[node.node_id] if name == "tpdo1" else None
+            ttype = layout.transmission_type if ttype is None else ttype
+            if ttype == 0 or ttype in SYNCHRONOUS:
+                per_s = rate_hz / max(ttype, 1)
             else:  # event-driven: the event timer, plus changes (rare, not budgeted)
                 per_s = 1000.0 / layout.event_timer_ms if layout.event_timer_ms else 0.0
             lines.append(BudgetLine(f"{node.name}.{name}", per_s, frame_bits_worst(layout.dlc)))
     # Heartbeats of every node and the master, one byte each.
-    beats = (len(NODES) + 1) * 1000.0 / p.bus.heartbeat_ms
+    beats = (len(NODES) + 1) * 1000.0 / heartbeat_ms
     lines.append(BudgetLine("heartbeats", beats, frame_bits_worst(1)))
     return lines
 
 
-def load_percent(rate_hz: float, params: Params | None = None) -> float:
-    """Worst-case bus load at loop rate ``rate_hz``, % of the parameter file's bitrate."""
-    p = params if params is not None else load_params()
-    return 100.0 * sum(line.bits_per_s for line in traffic(rate_hz, p)) / p.bus.bitrate
+def load_percent(
+    rate_hz: float, own_rates: Mapping[str, float], heartbeat_ms: float, bitrate: int
+) -> float:
+    """Worst-case bus load at loop rate ``rate_hz``, % of ``bitrate``."""
+    total = sum(line.bits_per_s for line in traffic(rate_hz, own_rates, heartbeat_ms))
+    return 100.0 * total / bitrate
 
 
 def measured_load_percent(

@@ -12,36 +12,49 @@ class NodeSpec:
     node_id: int
     name: str
     device_type: str  # one of protocol.od.DEVICE_TYPES
+    index: int = 0  # place among the devices of its type: wheel FL..RR, module F M R, front 0
+
+    @property
+    def front(self) -> bool:
+        return self.index == 0
 
 
 NODES: tuple[NodeSpec, ...] = (
-    NodeSpec(1, "drive_FL", "drive"),
-    NodeSpec(2, "drive_FR", "drive"),
-    NodeSpec(3, "drive_ML", "drive"),
-    NodeSpec(4, "drive_MR", "drive"),
-    NodeSpec(5, "drive_RL", "drive"),
-    NodeSpec(6, "drive_RR", "drive"),
+    NodeSpec(1, "drive_FL", "drive", 0),
+    NodeSpec(2, "drive_FR", "drive", 1),
+    NodeSpec(3, "drive_ML", "drive", 2),
+    NodeSpec(4, "drive_MR", "drive", 3),
+    NodeSpec(5, "drive_RL", "drive", 4),
+    NodeSpec(6, "drive_RR", "drive", 5),
     NodeSpec(7, "pump", "pump"),
-    NodeSpec(8, "inclinometer_front", "inclinometer"),
-    NodeSpec(9, "inclinometer_middle", "inclinometer"),
-    NodeSpec(10, "inclinometer_rear", "inclinometer"),
-    NodeSpec(11, "ultrasonic_front", "ultrasonic"),
-    NodeSpec(12, "ultrasonic_rear", "ultrasonic"),
-    NodeSpec(13, "bumper_front", "bumper"),
-    NodeSpec(14, "bumper_rear", "bumper"),
+    NodeSpec(8, "inclinometer_front", "inclinometer", 0),
+    NodeSpec(9, "inclinometer_middle", "inclinometer", 1),
+    NodeSpec(10, "inclinometer_rear", "inclinometer", 2),
+    NodeSpec(11, "ultrasonic_front", "ultrasonic", 0),
+    NodeSpec(12, "ultrasonic_rear", "ultrasonic", 1),
+    NodeSpec(13, "bumper_front", "bumper", 0),
+    NodeSpec(14, "bumper_rear", "bumper", 1),
     NodeSpec(15, "imu", "imu"),  # issue 4: yaw rate and accelerations of the middle module
     NodeSpec(16, "gnss", "gnss"),  # issue 4: RTK position at 10 Hz
 )
 
 BY_ID = {n.node_id: n for n in NODES}
 BY_NAME = {n.name: n for n in NODES}
-DRIVE_IDS = tuple(n.node_id for n in NODES if n.device_type == "drive")
-PUMP_ID = 7
-INCLINOMETER_IDS = (8, 9, 10)
-ULTRASONIC_IDS = (11, 12)
-BUMPER_IDS = (13, 14)
-IMU_ID = 15
-GNSS_ID = 16
+
+
+def ids_of(device_type: str) -> tuple[int, ...]:
+    """Node ids of every device of a type, in ``index`` order."""
+    specs = sorted((n for n in NODES if n.device_type == device_type), key=lambda n: n.index)
+    return tuple(n.node_id for n in specs)
+
+
+DRIVE_IDS = ids_of("drive")  # wheel order FL FR ML MR RL RR
+(PUMP_ID,) = ids_of("pump")
+INCLINOMETER_IDS = ids_of("inclinometer")  # front, middle, rear
+ULTRASONIC_IDS = ids_of("ultrasonic")  # front, rear
+BUMPER_IDS = ids_of("bumper")  # front, rear
+(IMU_ID,) = ids_of("imu")
+(GNSS_ID,) = ids_of("gnss")
 
 
 def node_name(node_id: int) -> str:

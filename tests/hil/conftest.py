@@ -11,8 +11,8 @@ import os
 
 import pytest
 
-from firmware_emulator.launch import EmulatorProcess, free_port
 from roburoc_driver.bus import BusSpec, vcan0_present
+from roburoc_driver.experiments.emulator_child import EmulatorProcess, free_port
 
 TRANSPORTS = ["remote", "socketcan"]
 

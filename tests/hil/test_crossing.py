@@ -3,8 +3,8 @@ judged by the emulator's ground truth."""
 
 from __future__ import annotations
 
-from roburoc_driver.analysis.crossing import crossing_metrics
-from roburoc_driver.analysis.truth import load_truth
+from roburoc_driver.experiments.crossing import crossing_metrics
+from roburoc_driver.experiments.truth import load_truth
 from roburoc_driver.loop import RunConfig, run_driver
 from roburoc_driver.model.params import load_params
 from roburoc_driver.model.terrain import parse_scene

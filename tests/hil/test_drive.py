@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from firmware_emulator.physics.world import ranger_offset
-from roburoc_driver.analysis.truth import load_truth, tracking_metrics
+from roburoc_driver.experiments.truth import load_truth, tracking_metrics
 from roburoc_driver.logs.mcap_log import LogReadResult, read_messages
 from roburoc_driver.loop import RunConfig, run_driver
 from roburoc_driver.model.params import load_params
@@ -43,9 +43,12 @@ def test_five_metre_line_ends_within_20_cm_by_ground_truth(
     # It really drove: the truth saw the robot moving at about the commanded speed.
     assert truth.u.max() == pytest.approx(1.0, abs=0.15)
     if clock == "realtime":
+        p = load_params()
         # The bus load measured from the frames of the run agrees with the EDS budget.
         assert result.bus_load_percent <= 35.0
-        assert result.bus_load_percent == pytest.approx(load_percent(100.0), abs=2.0)
+        assert result.bus_load_percent == pytest.approx(
+            load_percent(100.0, p.sensors.own_rates(), p.bus.heartbeat_ms, p.bus.bitrate), abs=2.0
+        )
 
 
 def _drive_process(bus_spec, *args):

@@ -156,7 +156,7 @@ def test_speed_profile_brakes_ahead_of_curves_and_obstacles():
 
 
 def test_parse_list_of_values_and_ranges():
-    from cli.analyze import parse_list
+    from cli.common import parse_list
 
     assert parse_list("0.3,0.5,0.8", "--mu") == [0.3, 0.5, 0.8]
     assert parse_list("0.3:1.0:0.1", "--mu") == pytest.approx([0.3 + 0.1 * i for i in range(8)])

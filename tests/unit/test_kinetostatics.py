@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from roburoc_driver.experiments.quasistatic import traction_along_step
 from roburoc_driver.model import kinetostatics as ks
 from roburoc_driver.model import kinetostatics_spatial as ksp
 from roburoc_driver.model.params import load_params
@@ -316,7 +317,7 @@ def test_traction_ellipse_definitions():
 
 def test_traction_along_step_stays_inside_the_friction_cone(params):
     mu = 0.8
-    rows = ks.traction_along_step(params, 0.5 * params.geometry.wheel_radius, n=25, mu=mu)
+    rows = traction_along_step(params, 0.5 * params.geometry.wheel_radius, n=25, mu=mu)
     assert len(rows) > 15
     assert all(r.forces.status == "optimal" for r in rows)
     traction = np.array([r.traction for r in rows])

@@ -12,8 +12,6 @@ import math
 import numpy as np
 import pytest
 
-from roburoc_driver.analysis.crossing import bisect_clearance, crossing_metrics, traction_ratios
-from roburoc_driver.analysis.truth import Truth
 from roburoc_driver.control.obstacle import (
     FALLBACK_NONE,
     STATUS_OPTIMAL,
@@ -21,7 +19,8 @@ from roburoc_driver.control.obstacle import (
     OptimalCrossingController,
 )
 from roburoc_driver.control.registry import controller_names, make_controller
-from roburoc_driver.control.types import DriveMode, Estimate, Reference
+from roburoc_driver.experiments.crossing import bisect_clearance, crossing_metrics, traction_ratios
+from roburoc_driver.experiments.truth import Truth
 from roburoc_driver.model.kinetostatics import (
     PlanarGeometry,
     contacts_on_profile,
@@ -33,6 +32,7 @@ from roburoc_driver.model.params import load_params
 from roburoc_driver.model.terrain import parse_scene
 from roburoc_driver.planning.paths import parse_path
 from roburoc_driver.solvers.forces import optimal_contact_forces
+from roburoc_driver.vocabulary import DriveMode, Estimate, Reference
 
 STEP_X = 2.0
 PARAMS = load_params()

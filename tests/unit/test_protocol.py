@@ -5,6 +5,7 @@ import struct
 import pytest
 
 from roburoc_driver.errors import EncodeError, ProtocolError
+from roburoc_driver.model.params import load_params
 from roburoc_driver.protocol.budget import frame_bits_worst, load_percent, traffic
 from roburoc_driver.protocol.cia402 import (
     CW_ENABLE_OPERATION,
@@ -128,16 +129,22 @@ def test_worst_case_frame_bits():
         frame_bits_worst(9)
 
 
+def _load(rate_hz):
+    p = load_params()
+    return load_percent(rate_hz, p.sensors.own_rates(), p.bus.heartbeat_ms, p.bus.bitrate)
+
+
 def test_bus_budget_at_100_hz_is_within_35_percent():
-    lines = traffic(100.0)
+    p = load_params()
+    lines = traffic(100.0, p.sensors.own_rates(), p.bus.heartbeat_ms)
     names = {line.what for line in lines}
     # Every node's PDOs are counted, from the EDS layouts.
     assert {f"{n.name}.tpdo1" for n in NODES} <= names
     total = sum(line.bits_per_s for line in lines) / 1e6 * 100
-    assert total == pytest.approx(load_percent(100.0))
-    assert load_percent(100.0) <= 35.0
+    assert total == pytest.approx(_load(100.0))
+    assert _load(100.0) <= 35.0
     # Budget grows with the rate: 500 Hz does not fit a 1 Mbit/s bus (reported, not hidden).
-    assert load_percent(500.0) > 100.0
+    assert _load(500.0) > 100.0
 
 
 def test_identity_objects_distinguish_device_types():

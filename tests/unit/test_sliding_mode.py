@@ -27,7 +27,6 @@ from roburoc_driver.control.sliding_mode import (
     sliding_mode_params,
     smooth_sign,
 )
-from roburoc_driver.control.types import LEFT, RIGHT, DriveMode, Estimate, Reference
 from roburoc_driver.errors import ConfigError
 from roburoc_driver.model.dynamics import (
     DynamicModel,
@@ -41,6 +40,7 @@ from roburoc_driver.model.dynamics import (
     total_variation,
 )
 from roburoc_driver.model.params import load_params
+from roburoc_driver.vocabulary import LEFT, RIGHT, DriveMode, Estimate, Reference
 
 SPEED = 1.0  # m/s cruise on the test paths
 ACCEL = 0.8  # m/s^2 speed profile ramp

@@ -1,4 +1,4 @@
-"""Plain data crossing the controller boundary: estimate and reference in, command out.
+"""The driver's vocabulary: estimate and reference in, command out of a controller.
 
 A controller is a pure function ``step(estimate, reference) -> Command`` (it may keep its
 own integrator state in an explicit object); the loop turns the command into RPDOs.
@@ -8,24 +8,14 @@ Wheel order everywhere: FL FR ML MR RL RR (left wheels are the even indices).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import Enum
+
+from roburoc_driver.protocol.modes import DriveMode, PumpMode
+
+__all__ = ["WHEELS", "LEFT", "RIGHT", "DriveMode", "PumpMode", "Estimate", "Reference", "Command"]
 
 WHEELS: tuple[str, ...] = ("FL", "FR", "ML", "MR", "RL", "RR")
 LEFT = (0, 2, 4)
 RIGHT = (1, 3, 5)
-
-
-class DriveMode(Enum):
-    """CiA 402 modes of operation used by the robot (object 0x6060)."""
-
-    CSV = 9  # cyclic synchronous velocity
-    CST = 10  # cyclic synchronous torque
-
-
-class PumpMode(Enum):
-    PASSIVE = 0  # valves open: pitch joints form a free mechanical differential
-    LOCKED = 1  # valves closed: pitch joints held where they are
-    ACTIVE = 2  # pump drives the pitch joints to the target angle
 
 
 @dataclass(frozen=True)

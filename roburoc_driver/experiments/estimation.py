@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from roburoc_driver.analysis.truth import Truth
+from roburoc_driver.experiments.truth import Truth
 from roburoc_driver.logs.mcap_log import read_messages
 
 

@@ -1,5 +1,5 @@
-"""Start the emulator as a separate process (for ``roburoc sim``, benchmarks and HIL tests)
-and wait until its nodes are on the bus."""
+"""Start the emulator as a separate process (``python -m firmware_emulator``, for ``roburoc
+sim``, the analyses, benchmarks and HIL tests) and wait until its nodes are on the bus."""
 
 from __future__ import annotations
 
@@ -14,9 +14,8 @@ import threading
 import time
 from collections import deque
 
+from firmware_emulator import READY
 from roburoc_driver.errors import BusError
-
-READY = "emulator ready"
 
 
 def _die_with_parent() -> None:
@@ -33,7 +32,7 @@ def free_port() -> int:
 
 class EmulatorProcess:
     def __init__(self, args: list[str], ready_timeout: float = 30.0) -> None:
-        self.args = [sys.executable, "-m", "cli", "emulate", *args]
+        self.args = [sys.executable, "-m", "firmware_emulator", *args]
         self.ready_timeout = ready_timeout
         self.proc: subprocess.Popen[str] | None = None
         self.output: deque[str] = deque(maxlen=200)

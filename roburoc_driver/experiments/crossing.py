@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from roburoc_driver.analysis.truth import Truth
-from roburoc_driver.control.types import WHEELS
+from roburoc_driver.experiments.truth import Truth
+from roburoc_driver.vocabulary import WHEELS
 
 LOAD_THRESHOLD_N = 20.0  # a wheel below this normal force is unloaded: its ratio means nothing
 PAST_MARGIN_M = 0.05  # rear wheel centre this far past the edge: on top of the step

@@ -1,0 +1,51 @@
+"""Run the emulator until SIGINT/SIGTERM: the body of `roburoc emulate` and of the emulator
+child process (``python -m firmware_emulator``)."""
+
+from __future__ import annotations
+
+import signal
+from collections.abc import Callable
+
+from firmware_emulator import READY
+from firmware_emulator.emulator import Emulator, parse_fault
+from roburoc_driver.bus import resolve_bus_spec
+from roburoc_driver.errors import RoburocError
+from roburoc_driver.model.params import load_params
+from roburoc_driver.model.terrain import parse_scene
+
+
+def serve(
+    scene: str,
+    params_file: str | None,
+    clock: str,
+    bus: str | None,
+    log_path: str | None,
+    faults: tuple[str, ...],
+    say: Callable[[str], None] = print,
+) -> None:
+    """Start the nodes, say ``READY: ...``, run until a signal, stop cleanly.
+
+    Raises :class:`RoburocError` for bad options and when an emulator thread failed."""
+    params = load_params(params_file)
+    sc = parse_scene(scene, params.physics.ground_mu)
+    spec = resolve_bus_spec(bus)
+    fault_list = tuple(parse_fault(f) for f in faults)
+    em = Emulator(params, sc, spec, clock, log_path, fault_list)
+
+    def on_signal(signum: int, frame: object) -> None:
+        em._stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    try:
+        em.start()
+        say(
+            f"{READY}: {len(em.nodes)} nodes on {spec} ({spec.source}); scene {sc.spec()}; "
+            f"clock {clock}"
+        )
+        while not em.wait(0.2):
+            pass
+    finally:
+        em.stop()
+    if em.error is not None:
+        raise RoburocError(f"emulator failed: {em.error}")
