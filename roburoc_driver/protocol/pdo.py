@@ -12,7 +12,7 @@ import math
 import struct
 from dataclasses import dataclass
 
-from canopen.objectdictionary import ObjectDictionary
+from canopen.objectdictionary import ObjectDictionary, ODVariable
 
 from roburoc_driver.errors import EncodeError, ProtocolError
 from roburoc_driver.protocol.od import key_of, object_dictionary, variable
@@ -59,15 +59,6 @@ class PdoLayout:
     def keys(self) -> tuple[str, ...]:
         return tuple(e.key for e in self.entries)
 
-    def encode_raw(self, raw: dict[str, int]) -> bytes:
-        values = []
-        for e in self.entries:
-            v = raw[e.key]
-            if not e.lo <= v <= e.hi:
-                raise EncodeError(f"{self.name}.{e.key}: raw value {v} outside [{e.lo}, {e.hi}]")
-            values.append(v)
-        return struct.pack(self.fmt, *values)
-
     def encode(self, values: dict[str, float], *, clip: bool = False) -> bytes:
         """Physical values (SI, per the EDS Factor) to frame bytes.
 
@@ -102,14 +93,23 @@ class PdoLayout:
         return {e.key: r * e.factor for e, r in zip(self.entries, raw, strict=True)}
 
 
+def _default(od: ObjectDictionary, index: int, subindex: int) -> int:
+    value = variable(od, index, subindex).default
+    if not isinstance(value, int):
+        raise ProtocolError(f"0x{index:04X}:{subindex} needs an integer DefaultValue")
+    return value
+
+
 def _layout(od: ObjectDictionary, name: str, comm: int, mapping: int) -> PdoLayout:
-    cob_id = variable(od, comm, 1).default & 0x7FF
-    ttype = variable(od, comm, 2).default
-    event = variable(od, comm, 5).default if 5 in od[comm] else 0
-    count = variable(od, mapping, 0).default
+    cob_id = _default(od, comm, 1) & 0x7FF
+    ttype = _default(od, comm, 2)
+    comm_obj = od[comm]
+    has_timer = not isinstance(comm_obj, ODVariable) and 5 in comm_obj
+    event = _default(od, comm, 5) if has_timer else 0
+    count = _default(od, mapping, 0)
     entries, fmt = [], "<"
     for i in range(1, count + 1):
-        word = variable(od, mapping, i).default
+        word = _default(od, mapping, i)
         index, sub, bits = word >> 16, (word >> 8) & 0xFF, word & 0xFF
         var = variable(od, index, sub)
         if var.data_type not in _TYPES:
