@@ -14,14 +14,12 @@ CLOCKS = ("realtime", "lockstep")
 
 
 class RealtimePacer:
-    """Absolute step deadlines on the monotonic clock; counts steps run late."""
+    """Absolute step deadlines on the monotonic clock."""
 
     def __init__(self, dt: float) -> None:
         self.dt = dt
         self.t0 = time.monotonic()
         self.n = 0
-        self.late_steps = 0
-        self.max_lag_s = 0.0
 
     def wait(self) -> None:
         deadline = self.t0 + (self.n + 1) * self.dt
@@ -30,9 +28,6 @@ class RealtimePacer:
             time.sleep(deadline - now)
         else:
             lag = now - deadline
-            self.max_lag_s = max(self.max_lag_s, lag)
-            if lag > self.dt:
-                self.late_steps += 1
             if lag > 0.5:  # hopelessly behind (machine suspended): resynchronise
                 self.t0 = now - (self.n + 1) * self.dt
         self.n += 1

@@ -233,7 +233,6 @@ class Emulator:
             while not self._stop.is_set():
                 pacer.wait()
                 self._step()
-            self.late_steps = pacer.late_steps
             return
         while not self._stop.is_set():
             item = self.gate.get(timeout=0.1)

@@ -18,7 +18,6 @@ import can
 from roburoc_driver.errors import BusError, ConfigError
 
 DEFAULT_REMOTE_PORT = 54701  # python-can-remote's own default
-BITRATE = 1_000_000
 INTERFACES = ("socketcan", "remote", "virtual")
 
 

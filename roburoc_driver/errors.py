@@ -26,12 +26,3 @@ class BusError(RoburocError):
 
 class NetworkError(RoburocError):
     """A node did not boot, answer or identify as expected."""
-
-
-class SafeStop(RoburocError):
-    """The driver stopped the robot on purpose (silent node, bumper, fault)."""
-
-    def __init__(self, reason: str, node: str | None = None) -> None:
-        super().__init__(reason)
-        self.reason = reason
-        self.node = node

@@ -12,9 +12,6 @@ from __future__ import annotations
 from roburoc_driver.model.params import Params
 
 WHEEL_LINKS = ("wheel_FL", "wheel_FR", "wheel_ML", "wheel_MR", "wheel_RL", "wheel_RR")
-JOINTS = ("front_roll", "front_pitch", "rear_roll", "rear_pitch") + tuple(
-    "j_" + w for w in WHEEL_LINKS
-)
 
 
 def _inertial(mass: float, ixx: float, iyy: float, izz: float, xyz: str = "0 0 0") -> str:
