@@ -1,9 +1,10 @@
 """Firmware common to every node: canopen LocalNode (SDO server, EMCY producer) plus our own
 NMT slave, heartbeat producer, master-heartbeat consumer and synchronous PDOs.
 
-Device subclasses implement ``sample()`` (TPDO values at SYNC), ``on_rpdo(values)`` and
-``physics_step(world, dt)``.  Timing uses the emulator clock (``ctx.now()``): wall time in
-realtime, simulated time in lockstep, except heartbeats, which are wall time as on hardware.
+Device subclasses implement ``sample()`` (the TPDO's typed record at SYNC),
+``on_rpdo(name, record)`` and ``physics_step(world, dt)``.  Timing uses the emulator clock
+(``ctx.now()``): wall time in realtime, simulated time in lockstep, except heartbeats, which
+are wall time as on hardware.
 """
 
 from __future__ import annotations
@@ -20,14 +21,15 @@ from canopen.nmt import NmtSlave
 from firmware_emulator.context import EmulatorContext
 from roburoc_driver.protocol.nmt import COB_HEARTBEAT, NmtCommand, NmtState
 from roburoc_driver.protocol.nodes import NodeSpec
-from roburoc_driver.protocol.od import object_dictionary
+from roburoc_driver.protocol.od import object_dictionary, variable
 from roburoc_driver.protocol.pdo import PdoLayout, pdo_layouts
+from roburoc_driver.protocol.records import Record, record_type
 from roburoc_driver.protocol.schedule import sync_due
 
 log = logging.getLogger(__name__)
 
 
-_NMT_NEXT = {
+_NMT_NEXT: dict[int, NmtState] = {
     NmtCommand.START: NmtState.OPERATIONAL,
     NmtCommand.STOP: NmtState.STOPPED,
     NmtCommand.ENTER_PRE_OPERATIONAL: NmtState.PRE_OPERATIONAL,
@@ -54,7 +56,8 @@ class _Nmt(NmtSlave):
         if code in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):
             self._state = NmtState.INITIALISING
             self.firmware.on_reset()
-            self.network.send_message(COB_HEARTBEAT + self.id, [NmtState.INITIALISING])  # boot-up
+            boot_up = bytes([NmtState.INITIALISING])
+            self.network.send_message(COB_HEARTBEAT + self.id, boot_up)
             self._state = NmtState.PRE_OPERATIONAL
         elif code in _NMT_NEXT:
             self._state = _NMT_NEXT[code]
@@ -94,7 +97,7 @@ class FirmwareNode:
         self.tx_type = {n: lay.transmission_type for n, lay in tpdos}  # 0x180x:2, EDS default
         self.event_timer_ms = {n: lay.event_timer_ms for n, lay in tpdos}  # 0x180x:5
         self.lock = threading.Lock()
-        self.heartbeat_ms = self.od[0x1017].default
+        self.heartbeat_ms = int(variable(self.od, 0x1017).default or 0)
         self._next_heartbeat = 0.0
         self.master_timeout_s = 0.0
         self.master_id = 0
@@ -103,7 +106,7 @@ class FirmwareNode:
         self.silenced = False
         self.errors: list[int] = []
         self.operational_since: float | None = None
-        self._pending: dict[str, dict[str, float]] = {}
+        self._pending: dict[str, Record] = {}
 
     # --- wiring ---------------------------------------------------------------------------
     def attach(self, network: canopen.Network) -> None:
@@ -121,11 +124,13 @@ class FirmwareNode:
         return self.local.nmt._state
 
     def _rpdo_handler(self, layout: PdoLayout) -> Any:
+        rec = record_type(self.spec.device_type, layout.name)
+
         def handler(can_id: int, data: bytearray, timestamp: float) -> None:
             if self.nmt_state != NmtState.OPERATIONAL or self.silenced:
                 return
             try:
-                values = layout.decode(bytes(data))
+                values = rec.decode(layout, bytes(data))
             except Exception:
                 self.emcy(0x8210)  # PDO not processed due to length error
                 return
@@ -171,22 +176,16 @@ class FirmwareNode:
                 self.send_tpdo(layout)
 
     def send_tpdo(self, layout: PdoLayout) -> None:
-        values = self.sample(layout.name)
-        self.network.send_message(layout.cob_id, layout.encode(values, clip=True))
+        record = self.sample(layout.name)
+        self.network.send_message(layout.cob_id, record.encode(layout, clip=True))
 
     def sdo_value(self, index: int, subindex: int = 0) -> int:
+        var = variable(self.od, index, subindex)
         try:
             raw = self.local.data_store[index][subindex]
         except KeyError:
-            obj = self.od[index]
-            var = obj if not hasattr(obj, "subindices") else obj[subindex]
-            return var.default
-        var = (
-            self.od[index]
-            if not hasattr(self.od[index], "subindices")
-            else self.od[index][subindex]
-        )
-        return var.decode_raw(raw)
+            return int(var.default or 0)
+        return int(var.decode_raw(raw))
 
     def on_master_heartbeat(self) -> None:
         self.last_master_heartbeat = time.monotonic()
@@ -196,7 +195,7 @@ class FirmwareNode:
         if self.silenced:
             return
         if self.heartbeat_ms and now_wall >= self._next_heartbeat:
-            self.network.send_message(COB_HEARTBEAT + self.spec.node_id, [self.nmt_state])
+            self.network.send_message(COB_HEARTBEAT + self.spec.node_id, bytes([self.nmt_state]))
             self._next_heartbeat = now_wall + self.heartbeat_ms / 1000.0
         last = self.last_master_heartbeat
         if self.master_timeout_s and last is not None and now_wall - last > self.master_timeout_s:
@@ -233,10 +232,10 @@ class FirmwareNode:
     def on_master_lost(self) -> None:
         pass
 
-    def on_rpdo(self, name: str, values: dict[str, float]) -> None:
+    def on_rpdo(self, name: str, record: Record) -> None:
         pass
 
-    def sample(self, name: str) -> dict[str, float]:
+    def sample(self, name: str) -> Record:
         raise NotImplementedError
 
     def physics_step(self, world: Any, dt: float) -> None:

@@ -19,6 +19,8 @@ from firmware_emulator.nodes.base import FirmwareNode
 from roburoc_driver.protocol.cia402 import State402, next_state, statusword
 from roburoc_driver.protocol.modes import DriveMode
 from roburoc_driver.protocol.nmt import NmtState
+from roburoc_driver.protocol.od import variable
+from roburoc_driver.protocol.records import DriveCommand, DriveStatus, Record
 
 S = State402
 EMCY_RPDO_TIMEOUT = 0x8250
@@ -53,7 +55,9 @@ class DriveFirmware(FirmwareNode):
                 self.integral = 0.0
         elif index == 0x6072:
             (per_mille,) = struct.unpack("<H", data)
-            self.max_torque = min(per_mille * self.od[0x6072].factor, self.params.drive.peak_torque)
+            self.max_torque = min(
+                per_mille * variable(self.od, 0x6072).factor, self.params.drive.peak_torque
+            )
         elif index == 0x6040:
             (cw,) = struct.unpack("<H", data)
             with self.lock:
@@ -67,11 +71,12 @@ class DriveFirmware(FirmwareNode):
         self.state = new
         self.prev_cw = cw
 
-    def on_rpdo(self, name: str, values: dict[str, float]) -> None:
+    def on_rpdo(self, name: str, record: Record) -> None:
+        assert isinstance(record, DriveCommand)
         self.last_rpdo = self.ctx.now()
-        self._controlword(int(values["controlword"]))
-        self.target_torque = values["target_torque"]
-        self.target_velocity = values["target_velocity"]
+        self._controlword(record.controlword)
+        self.target_torque = record.target_torque
+        self.target_velocity = record.target_velocity
 
     def on_master_lost(self) -> None:
         with self.lock:
@@ -95,13 +100,13 @@ class DriveFirmware(FirmwareNode):
         elif self.state is not S.FAULT_REACTION_ACTIVE:
             self.state = S.FAULT
 
-    def sample(self, name: str) -> dict[str, float]:
+    def sample(self, name: str) -> DriveStatus:
         noise = self._rng.gauss(0.0, self.params.sensors.encoder_noise)
-        return {
-            "statusword": statusword(self.state),
-            "torque_actual_value": self.torque,
-            "velocity_actual_value": self.speed + noise,
-        }
+        return DriveStatus(
+            statusword=statusword(self.state),
+            torque_actual_value=self.torque,
+            velocity_actual_value=self.speed + noise,
+        )
 
     # --- physics side ---------------------------------------------------------------------
     def physics_step(self, world: Any, dt: float) -> None:

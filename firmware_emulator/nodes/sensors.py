@@ -8,6 +8,16 @@ from typing import Any
 from firmware_emulator.nodes.base import FirmwareNode
 from roburoc_driver.protocol.modes import PumpMode
 from roburoc_driver.protocol.nmt import NmtState
+from roburoc_driver.protocol.records import (
+    BumperSample,
+    GnssFix,
+    ImuSample,
+    InclinometerSample,
+    PumpCommand,
+    PumpStatus,
+    Record,
+    UltrasonicSample,
+)
 
 
 class PumpFirmware(FirmwareNode):
@@ -21,15 +31,16 @@ class PumpFirmware(FirmwareNode):
         self.pressure = 0.0
         self._rng = ctx.rng(spec.node_id)
 
-    def on_rpdo(self, name: str, values: dict[str, float]) -> None:
+    def on_rpdo(self, name: str, record: Record) -> None:
+        assert isinstance(record, PumpCommand)
         try:
-            mode = PumpMode(int(values["pump_mode"]))
+            mode = PumpMode(record.pump_mode)
         except ValueError:
             self.emcy(0x6320)  # parameter error: unknown mode, keep the current one
             return
         limit = self.params.joints.pitch_limit
         self.mode = mode
-        self.target = max(-limit, min(limit, values["pitch_target"]))
+        self.target = max(-limit, min(limit, record.pitch_target))
 
     def on_master_lost(self) -> None:
         self.mode = PumpMode.LOCKED  # hold the pose rather than let the robot sag
@@ -41,14 +52,14 @@ class PumpFirmware(FirmwareNode):
         h = self.params.hydraulics
         self.pressure = h.base_pressure + h.pressure_per_torque * world.coupling_torque()
 
-    def sample(self, name: str) -> dict[str, float]:
+    def sample(self, name: str) -> PumpStatus:
         s = math.radians(self.params.sensors.pump_angle_noise_deg)
-        return {
-            "front_pitch_angle": self.angles[0] + self._rng.gauss(0, s),
-            "rear_pitch_angle": self.angles[1] + self._rng.gauss(0, s),
-            "pressure": self.pressure,
-            "pump_mode_actual": self.mode.value,
-        }
+        return PumpStatus(
+            front_pitch_angle=self.angles[0] + self._rng.gauss(0, s),
+            rear_pitch_angle=self.angles[1] + self._rng.gauss(0, s),
+            pressure=self.pressure,
+            pump_mode_actual=self.mode.value,
+        )
 
 
 class InclinometerFirmware(FirmwareNode):
@@ -64,13 +75,13 @@ class InclinometerFirmware(FirmwareNode):
         if world.steps % 2 == 0:  # 250 Hz sampling, plenty for a 100 Hz SYNC
             self.attitude = world.module_attitude(self.module)
 
-    def sample(self, name: str) -> dict[str, float]:
+    def sample(self, name: str) -> InclinometerSample:
         s = math.radians(self.params.sensors.inclinometer_noise_deg)
         roll, pitch = self.attitude
-        return {
-            "slope_long16": pitch + self._rng.gauss(0, s),
-            "slope_lateral16": roll + self._rng.gauss(0, s),
-        }
+        return InclinometerSample(
+            slope_long16=pitch + self._rng.gauss(0, s),
+            slope_lateral16=roll + self._rng.gauss(0, s),
+        )
 
 
 class UltrasonicFirmware(FirmwareNode):
@@ -93,10 +104,11 @@ class UltrasonicFirmware(FirmwareNode):
                 else max(0.0, r + self._rng.gauss(0, self.params.sensors.ultrasonic_noise))
             )
 
-    def sample(self, name: str) -> dict[str, float]:
+    def sample(self, name: str) -> UltrasonicSample:
+        top = self.params.sensors.ultrasonic_range
         if self.range is None:
-            return {"range": self.params.sensors.ultrasonic_range, "range_status": 0}
-        return {"range": min(self.range, self.params.sensors.ultrasonic_range), "range_status": 1}
+            return UltrasonicSample(range=top, range_status=0)
+        return UltrasonicSample(range=min(self.range, top), range_status=1)
 
 
 class BumperFirmware(FirmwareNode):
@@ -124,8 +136,8 @@ class BumperFirmware(FirmwareNode):
             self._next_event = now + period
             self.send_tpdo(layout)
 
-    def sample(self, name: str) -> dict[str, float]:
-        return {"read_input_1h_to_8h": 1 if self.pressed else 0}
+    def sample(self, name: str) -> BumperSample:
+        return BumperSample(read_input_1h_to_8h=1 if self.pressed else 0)
 
 
 class ImuFirmware(FirmwareNode):
@@ -145,15 +157,15 @@ class ImuFirmware(FirmwareNode):
         self._v_prev = v
         self.yaw_rate, self.accel = yaw_rate, accel
 
-    def sample(self, name: str) -> dict[str, float]:
+    def sample(self, name: str) -> ImuSample:
         s = self.params.sensors
         g = self._rng.gauss
-        return {
-            "yaw_rate": self.yaw_rate + s.gyro_bias + g(0, s.gyro_noise),
-            "acceleration_x": self.accel[0] + g(0, s.accel_noise),
-            "acceleration_y": self.accel[1] + g(0, s.accel_noise),
-            "acceleration_z": self.accel[2] + g(0, s.accel_noise),
-        }
+        return ImuSample(
+            yaw_rate=self.yaw_rate + s.gyro_bias + g(0, s.gyro_noise),
+            acceleration_x=self.accel[0] + g(0, s.accel_noise),
+            acceleration_y=self.accel[1] + g(0, s.accel_noise),
+            acceleration_z=self.accel[2] + g(0, s.accel_noise),
+        )
 
 
 class GnssFirmware(FirmwareNode):
@@ -171,9 +183,9 @@ class GnssFirmware(FirmwareNode):
         (x, y, _), _ = world.base_pose()
         self.fix = (x, y)  # the antenna's true position now; noise is added per fix
 
-    def sample(self, name: str) -> dict[str, float]:
+    def sample(self, name: str) -> GnssFix:
         s = self.params.sensors.gnss_noise
-        return {
-            "position_east": self.fix[0] + self._rng.gauss(0, s),
-            "position_north": self.fix[1] + self._rng.gauss(0, s),
-        }
+        return GnssFix(
+            position_east=self.fix[0] + self._rng.gauss(0, s),
+            position_north=self.fix[1] + self._rng.gauss(0, s),
+        )

@@ -1,13 +1,15 @@
-"""Driver-side device proxies: TPDO frames in -> latest decoded state; commands -> RPDO bytes.
+"""Driver-side device proxies: TPDO frames in -> latest typed record; commands -> RPDO bytes.
 
-Each proxy decodes with the PDO layout compiled from the device's EDS (no scale factor is
-written here).  ``Devices.snapshot()`` freezes the latest state of all of them for a tick.
+Frames are decoded into the device records of :mod:`roburoc_driver.protocol.records`
+through the PDO layout compiled from the device's EDS (no key or scale factor is written
+here).  ``Devices.snapshot()`` freezes the latest state of all of them for a tick.
 """
 
 from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
+from typing import TypeVar
 
 from roburoc_driver.errors import ProtocolError
 from roburoc_driver.protocol.cia402 import (
@@ -29,6 +31,21 @@ from roburoc_driver.protocol.nodes import (
     ULTRASONIC_IDS,
 )
 from roburoc_driver.protocol.pdo import PdoLayout, pdo_layouts
+from roburoc_driver.protocol.records import (
+    BumperSample,
+    DriveCommand,
+    DriveStatus,
+    GnssFix,
+    ImuSample,
+    InclinometerSample,
+    PumpCommand,
+    PumpStatus,
+    Record,
+    UltrasonicSample,
+    record_type,
+)
+
+R = TypeVar("R", bound=Record)
 
 
 @dataclass(frozen=True)
@@ -90,15 +107,16 @@ class Devices:
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._tpdo: dict[int, tuple[int, PdoLayout]] = {}
+        self._tpdo: dict[int, tuple[int, PdoLayout, type[Record]]] = {}
         self._rpdo: dict[int, PdoLayout] = {}
         for spec in NODES:
             for name, layout in pdo_layouts(spec.device_type, spec.node_id).items():
                 if name == "tpdo1":
-                    self._tpdo[layout.cob_id] = (spec.node_id, layout)
+                    rec = record_type(spec.device_type, name)
+                    self._tpdo[layout.cob_id] = (spec.node_id, layout, rec)
                 elif name == "rpdo1":
                     self._rpdo[spec.node_id] = layout
-        self._values: dict[int, dict[str, float]] = {}
+        self._values: dict[int, Record] = {}
         self._received: set[int] = set()
         self._arrived = threading.Condition(self._lock)
         self.decode_errors = 0
@@ -108,9 +126,9 @@ class Devices:
         return list(self._tpdo)
 
     def on_frame(self, can_id: int, data: bytes) -> None:
-        node, layout = self._tpdo[can_id]
+        node, layout, rec = self._tpdo[can_id]
         try:
-            values = layout.decode(data)
+            values = rec.decode(layout, data)
         except ProtocolError:
             self.decode_errors += 1  # a malformed frame never reaches the controller
             return
@@ -133,49 +151,50 @@ class Devices:
             self._received = set()
         drives = []
         for node in DRIVE_IDS:
-            d = v.get(node)
+            d = _get(v, node, DriveStatus)
             if d is None:
                 drives.append(DriveState(node))
             else:
                 drives.append(
                     DriveState(
                         node,
-                        state_from_statusword(int(d["statusword"])),
-                        d["torque_actual_value"],
-                        d["velocity_actual_value"],
+                        state_from_statusword(d.statusword),
+                        d.torque_actual_value,
+                        d.velocity_actual_value,
                     )
                 )
-        pump = v.get(PUMP_ID, {})
-        incl = tuple(
-            (v.get(n, {}).get("slope_lateral16", 0.0), v.get(n, {}).get("slope_long16", 0.0))
-            for n in INCLINOMETER_IDS
-        )
+        pump = _get(v, PUMP_ID, PumpStatus)
+        incl = []
+        for n in INCLINOMETER_IDS:
+            i = _get(v, n, InclinometerSample)
+            incl.append((0.0, 0.0) if i is None else (i.slope_lateral16, i.slope_long16))
         ranges, echoes = [], []
         for n in ULTRASONIC_IDS:
-            u = v.get(n)
-            echo = bool(u and int(u["range_status"]) & 1)
+            u = _get(v, n, UltrasonicSample)
+            echo = bool(u and u.range_status & 1)
             echoes.append(echo)
-            ranges.append(u["range"] if echo else float("inf"))
-        bumpers = tuple(
-            bool(int(v.get(n, {}).get("read_input_1h_to_8h", 0)) & 1) for n in BUMPER_IDS
-        )
-        imu = v.get(IMU_ID, {})
-        gnss = v.get(GNSS_ID)
+            ranges.append(u.range if u is not None and echo else float("inf"))
+        bumpers = []
+        for n in BUMPER_IDS:
+            b = _get(v, n, BumperSample)
+            bumpers.append(bool(b is not None and b.read_input_1h_to_8h & 1))
+        imu = _get(v, IMU_ID, ImuSample)
+        gnss = _get(v, GNSS_ID, GnssFix)
         return Snapshot(
-            imu_yaw_rate=imu.get("yaw_rate", 0.0),
+            imu_yaw_rate=imu.yaw_rate if imu else 0.0,
             imu_accel=(
-                imu.get("acceleration_x", 0.0),
-                imu.get("acceleration_y", 0.0),
-                imu.get("acceleration_z", 0.0),
+                (imu.acceleration_x, imu.acceleration_y, imu.acceleration_z)
+                if imu
+                else (0.0, 0.0, 0.0)
             ),
-            gnss=(gnss["position_east"], gnss["position_north"])
+            gnss=(gnss.position_east, gnss.position_north)
             if gnss is not None and GNSS_ID in received
             else None,
             drives=tuple(drives),
-            pump_pitch=(pump.get("front_pitch_angle", 0.0), pump.get("rear_pitch_angle", 0.0)),
-            pump_pressure=pump.get("pressure", 0.0),
-            pump_mode=int(pump.get("pump_mode_actual", 0)),
-            inclinometers=incl,
+            pump_pitch=(pump.front_pitch_angle, pump.rear_pitch_angle) if pump else (0.0, 0.0),
+            pump_pressure=pump.pressure if pump else 0.0,
+            pump_mode=pump.pump_mode_actual if pump else 0,
+            inclinometers=tuple(incl),
             ranges=(ranges[0], ranges[1]),
             echoes=(echoes[0], echoes[1]),
             bumpers=(bumpers[0], bumpers[1]),
@@ -188,17 +207,12 @@ class Devices:
     ) -> tuple[int, bytes]:
         layout = self._rpdo[node]
         # Saturating (clip) on purpose: a too-large command becomes the largest one.
-        data = layout.encode(
-            {"controlword": controlword, "target_torque": torque, "target_velocity": velocity},
-            clip=True,
-        )
+        data = DriveCommand(controlword, torque, velocity).encode(layout, clip=True)
         return layout.cob_id, data
 
     def pump_rpdo(self, mode: PumpMode, target: float) -> tuple[int, bytes]:
         layout = self._rpdo[PUMP_ID]
-        return layout.cob_id, layout.encode(
-            {"pump_mode": mode.value, "pitch_target": target}, clip=True
-        )
+        return layout.cob_id, PumpCommand(mode.value, target).encode(layout, clip=True)
 
 
 def controlword_for(state: State402, *, enable: bool, quick_stop: bool) -> int:
@@ -208,3 +222,9 @@ def controlword_for(state: State402, *, enable: bool, quick_stop: bool) -> int:
     if not enable:
         return CW_SHUTDOWN
     return enable_controlword(state)
+
+
+def _get(values: dict[int, Record], node: int, kind: type[R]) -> R | None:
+    """The latest record of ``node`` if it is of ``kind`` (None before its first TPDO)."""
+    rec = values.get(node)
+    return rec if isinstance(rec, kind) else None
