@@ -67,7 +67,7 @@ def _tracking_run(
     "--controllers",
     default="sliding-mode,kinematic",
     show_default=True,
-    help="Comma-separated controllers.",
+    help="Comma-separated controllers (see `roburoc sim --help`).",
 )
 @params_option
 @click.option("--jobs", type=int, default=None, help="Parallel runs (default: CPU cores).")
@@ -100,7 +100,7 @@ def tracking(
     """Each controller at each speed in lockstep on the same scene and path; lateral and
     heading error, torque total variation (chattering) and completion from ground truth; a
     PNG overlays the true paths."""
-    from roburoc_driver.control.registry import controller_names
+    from roburoc_driver.control.registry import check_controller
     from roburoc_driver.errors import ConfigError
     from roburoc_driver.experiments.simrun import make_run_dir
     from roburoc_driver.model.params import load_params
@@ -116,10 +116,7 @@ def tracking(
         raise ConfigError(f"--speed values must be in (0, {vmax:.2f}] m/s")
     names = [c.strip() for c in controllers.split(",") if c.strip()]
     for c in names:
-        if c not in controller_names():
-            raise ConfigError(
-                f"unknown controller {c!r}: choose from {', '.join(controller_names())}"
-            )
+        check_controller(c)
     n_jobs = jobs or os.cpu_count() or 1
     if bus:
         from roburoc_driver.experiments.simrun import choose_bus

@@ -8,8 +8,8 @@ from pathlib import Path as FsPath
 
 import click
 
-from cli.analyze_step import CROSSING_CONTROLLERS
 from cli.common import handle_errors, params_option, parse_list, print_json
+from roburoc_driver.control.registry import controller_names
 
 H_MAX_OVER_R = 1.4  # upper end of the bisection, in wheel radii
 
@@ -84,7 +84,7 @@ def clearance(
         futures = [
             pool.submit(_bisect_worker, params_file, m, c, steps, str(base))
             for m in mu_list
-            for c in CROSSING_CONTROLLERS
+            for c in controller_names(crossing=True)
         ]
         with click.progressbar(
             length=len(futures), label="bisections", file=click.get_text_stream("stderr")

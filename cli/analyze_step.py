@@ -9,8 +9,8 @@ from pathlib import Path as FsPath
 import click
 
 from cli.common import handle_errors, params_option, print_json
+from roburoc_driver.control.registry import controller_names
 
-CROSSING_CONTROLLERS = ("optimal", "equal-rate")
 STEP_X = 2.0  # m, the step edge; the robot's middle axle starts at x = 0
 PATH_SPEC = "line:length=5"
 CROSSING_SPEED = 0.3  # m/s, what the planner is given (the controllers hold their own speed)
@@ -123,7 +123,7 @@ def plot_traction(run_dir: FsPath, mu: float, title: str, out: FsPath) -> None:
 @click.option("--mu", type=float, default=0.8, show_default=True, help="Ground friction.")
 @click.option(
     "--controller",
-    type=click.Choice(CROSSING_CONTROLLERS),
+    type=click.Choice(controller_names(crossing=True)),
     default="optimal",
     show_default=True,
 )

@@ -15,7 +15,8 @@ from cli.common import handle_errors, params_option, print_json
 
 @click.group()
 def bench() -> None:
-    """Benchmarks: `loop` (real-time loop against the emulator)."""
+    """Benchmarks: `loop` (real-time loop lateness against the emulator) and `forces` (fast
+    against reference contact-force solver)."""
 
 
 def machine() -> str:

@@ -11,6 +11,7 @@ from typing import Any
 
 import click
 
+from roburoc_driver.control.registry import controller_help
 from roburoc_driver.errors import ConfigError, RoburocError
 
 EXIT_USAGE = 2  # bad options or files (click's own convention)
@@ -104,7 +105,7 @@ def _run_options(fn: Callable[..., Any], scene: str, path: str) -> Callable[...,
             "--controller",
             default="kinematic",
             show_default=True,
-            help="kinematic (pure pursuit, velocity mode) or sliding-mode (torque mode).",
+            help=controller_help(),
         ),
         click.option(
             "--speed", type=float, default=1.0, show_default=True, help="Cruise speed, m/s."

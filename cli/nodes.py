@@ -28,9 +28,9 @@ from cli.common import bus_option, handle_errors, params_option, print_json
 )
 @handle_errors
 def nodes(bus: str | None, params_file: str | None, listen: float, as_json: bool) -> None:
-    """List the 14 nodes: id, name, NMT state, heartbeat age, errors (EMCY seen and the
-    error register/field read by SDO). Passive except for those SDO reads; exit 1 if a node
-    is missing."""
+    """List the 16 nodes of the node table: id, name, NMT state, heartbeat age, errors (EMCY
+    seen and the error register/field read by SDO). Passive except for those SDO reads; exit
+    1 if a node is missing."""
     import canopen.sdo.exceptions
 
     from roburoc_driver.bus import open_bus, resolve_bus_spec

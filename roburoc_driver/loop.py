@@ -21,7 +21,7 @@ import numpy as np
 
 from roburoc_driver import safety
 from roburoc_driver.bus import BusSpec, open_bus
-from roburoc_driver.control.registry import make_controller
+from roburoc_driver.control.registry import check_controller, make_controller
 from roburoc_driver.devices.proxies import Devices, Snapshot, controlword_for
 from roburoc_driver.errors import ConfigError, NetworkError
 from roburoc_driver.estimation.fusion import Fusion
@@ -50,11 +50,7 @@ class RunConfig:
 
     def validate(self, params: Params) -> None:
         """Every option checked before anything opens a bus or writes a file."""
-        from roburoc_driver.control.registry import controller_names
-
-        if self.controller not in controller_names():
-            names = ", ".join(controller_names())
-            raise ConfigError(f"unknown controller {self.controller!r}: choose one of {names}")
+        check_controller(self.controller)
         if not 1.0 <= self.rate_hz <= params.loop.max_rate_hz:
             raise ConfigError(f"--rate must be in [1, {params.loop.max_rate_hz:g}] Hz")
         vmax = params.drive.max_speed * params.geometry.wheel_radius

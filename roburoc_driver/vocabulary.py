@@ -8,10 +8,21 @@ Wheel order everywhere: FL FR ML MR RL RR (left wheels are the even indices).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from roburoc_driver.protocol.modes import DriveMode, PumpMode
 
-__all__ = ["WHEELS", "LEFT", "RIGHT", "DriveMode", "PumpMode", "Estimate", "Reference", "Command"]
+__all__ = [
+    "WHEELS",
+    "LEFT",
+    "RIGHT",
+    "DriveMode",
+    "PumpMode",
+    "Estimate",
+    "Reference",
+    "Command",
+    "Controller",
+]
 
 WHEELS: tuple[str, ...] = ("FL", "FR", "ML", "MR", "RL", "RR")
 LEFT = (0, 2, 4)
@@ -64,3 +75,12 @@ class Command:
     @staticmethod
     def stop() -> Command:
         return Command(DriveMode.CSV, (0.0,) * 6)
+
+
+class Controller(Protocol):
+    """A controller: its drive mode and one pure step per tick (integrator state, if any,
+    kept in the controller object)."""
+
+    mode: DriveMode
+
+    def step(self, est: Estimate, ref: Reference) -> Command: ...

@@ -1,50 +1,97 @@
-"""Controllers by name, for ``--controller``; each has ``mode`` and ``step(est, ref)``."""
+"""The controllers by name: names, validation, ``--help`` text and construction, one table.
+
+Each controller has ``mode`` and ``step(estimate, reference) -> Command``
+(:class:`roburoc_driver.vocabulary.Controller`).  A new controller is one row here.
+"""
 
 from __future__ import annotations
 
-from typing import Protocol
+from collections.abc import Callable
+from dataclasses import dataclass
 
 from roburoc_driver.errors import ConfigError
 from roburoc_driver.model.params import Params
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.planning.paths import Path
-from roburoc_driver.vocabulary import Command, DriveMode, Estimate, Reference
+from roburoc_driver.vocabulary import Controller
 
 
-class Controller(Protocol):
-    mode: DriveMode
+def _kinematic(params: Params, path: Path, scene: Scene | None) -> Controller:
+    from roburoc_driver.control.kinematic import KinematicController
 
-    def step(self, est: Estimate, ref: Reference) -> Command: ...
+    return KinematicController(params, path)
 
 
-def controller_names() -> tuple[str, ...]:
-    return ("kinematic", "sliding-mode", "sliding-mode-optimal", "optimal", "equal-rate")
+def _sliding_mode(params: Params, path: Path, scene: Scene | None) -> Controller:
+    from roburoc_driver.control.sliding_mode import SlidingModeController
+
+    return SlidingModeController.from_params(params)
+
+
+def _sliding_mode_optimal(params: Params, path: Path, scene: Scene | None) -> Controller:
+    # Sliding mode with the net force and yaw moment allocated by traction (issue 4).
+    from roburoc_driver.control.allocation import TractionAllocator
+    from roburoc_driver.control.sliding_mode import SlidingModeController
+
+    return SlidingModeController.from_params(params, allocate=TractionAllocator(params))
+
+
+def _optimal(params: Params, path: Path, scene: Scene | None) -> Controller:
+    from roburoc_driver.control.obstacle import OptimalCrossingController
+
+    return OptimalCrossingController(params, path, scene)
+
+
+def _equal_rate(params: Params, path: Path, scene: Scene | None) -> Controller:
+    from roburoc_driver.control.obstacle import EqualRateController
+
+    return EqualRateController(params, path)
+
+
+@dataclass(frozen=True)
+class ControllerEntry:
+    name: str
+    summary: str  # for --help
+    crossing: bool  # a step-crossing controller (analyze step, analyze clearance)
+    build: Callable[[Params, Path, Scene | None], Controller]
+
+
+CONTROLLERS: tuple[ControllerEntry, ...] = (
+    ControllerEntry("kinematic", "pure pursuit, velocity mode", False, _kinematic),
+    ControllerEntry("sliding-mode", "torque mode, docs/sliding_mode.md", False, _sliding_mode),
+    ControllerEntry(
+        "sliding-mode-optimal",
+        "sliding mode, torques allocated by load-weighted traction",
+        False,
+        _sliding_mode_optimal,
+    ),
+    ControllerEntry("optimal", "step crossing, optimal contact-force distribution", True, _optimal),
+    ControllerEntry(
+        "equal-rate", "step crossing, equal wheel rates: the baseline", True, _equal_rate
+    ),
+)
+_BY_NAME = {c.name: c for c in CONTROLLERS}
+
+
+def controller_names(crossing: bool | None = None) -> tuple[str, ...]:
+    """Every controller's name; only the crossing (or non-crossing) ones if asked."""
+    return tuple(c.name for c in CONTROLLERS if crossing is None or c.crossing is crossing)
+
+
+def check_controller(name: str) -> str:
+    if name not in _BY_NAME:
+        names = ", ".join(controller_names())
+        raise ConfigError(f"unknown controller {name!r}: choose one of {names}")
+    return name
+
+
+def controller_help() -> str:
+    """``--controller`` help: every name with its one-line summary."""
+    return "; ".join(f"{c.name} ({c.summary})" for c in CONTROLLERS) + "."
 
 
 def make_controller(
     name: str, params: Params, path: Path, scene: Scene | None = None
 ) -> Controller:
     """``scene`` is the driver's terrain map (the same scene the emulator was given)."""
-    if name == "kinematic":
-        from roburoc_driver.control.kinematic import KinematicController
-
-        return KinematicController(params, path)
-    if name == "sliding-mode":
-        from roburoc_driver.control.sliding_mode import SlidingModeController
-
-        return SlidingModeController.from_params(params)
-    if name == "optimal":
-        from roburoc_driver.control.obstacle import OptimalCrossingController
-
-        return OptimalCrossingController(params, path, scene)
-    if name == "equal-rate":
-        from roburoc_driver.control.obstacle import EqualRateController
-
-        return EqualRateController(params, path)
-    if name == "sliding-mode-optimal":
-        # Sliding mode with the net force and yaw moment allocated by traction (issue 4).
-        from roburoc_driver.control.allocation import TractionAllocator
-        from roburoc_driver.control.sliding_mode import SlidingModeController
-
-        return SlidingModeController.from_params(params, allocate=TractionAllocator(params))
-    raise ConfigError(f"unknown controller {name!r}: choose one of {', '.join(controller_names())}")
+    return _BY_NAME[check_controller(name)].build(params, path, scene)

@@ -21,13 +21,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
 from roburoc_driver.errors import ConfigError
 from roburoc_driver.model.params import Params, build_section
-from roburoc_driver.vocabulary import Command, DriveMode, Estimate, Reference
+from roburoc_driver.vocabulary import Controller, DriveMode, Estimate, Reference
 
 
 @dataclass(frozen=True)
@@ -239,10 +239,6 @@ def step(model: DynamicModel, state: np.ndarray, torques: np.ndarray, dt: float)
     new[Y] += dt * (new[U] * s + new[V] * c)
     new[YAW] = yaw + dt * new[R]
     return new
-
-
-class Controller(Protocol):
-    def step(self, estimate: Estimate, reference: Reference) -> Command: ...
 
 
 ReferenceFn = Callable[[float, float, float, float], Reference]  # (t, x, y, yaw) -> Reference
