@@ -1,12 +1,9 @@
-"""The real-time loop: one tick per SYNC on absolute deadlines.
+"""The real-time loop: one tick per SYNC, paced by the clock's strategy (``pacing``).
 
-tick k (deadline t0 + k T): SYNC -> wait for the tick's TPDOs (at most half a period in
-realtime) -> snapshot -> estimate -> reference -> safety check -> controller -> RPDOs.
-Lateness is the SYNC's delay past its deadline; an overrun is a tick that finished after the
-next deadline.  A loop more than a period behind skips the deadlines it missed (counted in
-``skipped``) instead of running late forever, as a real-time task would.  In lockstep the
-emulator advances one period per SYNC, so the loop runs as fast as the pair allows and
-waits for every TPDO.
+tick k: wait for the slot -> SYNC -> wait for the tick's TPDOs -> snapshot and supervision
+facts -> :meth:`Cycle.step` (estimate, reference, safety, phase, command; no I/O) ->
+RPDOs -> log.  Lateness is the tick's start past its deadline; an overrun is a tick that
+finished after the next deadline (realtime only).
 """
 
 from __future__ import annotations
@@ -19,23 +16,25 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from roburoc_driver import safety
 from roburoc_driver.bus import BusSpec, open_bus
 from roburoc_driver.control.registry import check_controller, make_controller
+from roburoc_driver.cycle import SUPERVISE_AFTER, Cycle, CycleState, Event, Output, Phase, Tick
 from roburoc_driver.devices.proxies import Devices, Snapshot, controlword_for
-from roburoc_driver.errors import ConfigError, NetworkError
+from roburoc_driver.errors import ConfigError
 from roburoc_driver.estimation.fusion import Fusion
 from roburoc_driver.logs.driver_log import DriverLog
 from roburoc_driver.model.params import Params
 from roburoc_driver.model.terrain import Scene
-from roburoc_driver.network import EMCY_TEXT, Master, describe
+from roburoc_driver.network import Master
+from roburoc_driver.pacing import Slot, make_pacer
 from roburoc_driver.planning.paths import Path
 from roburoc_driver.planning.planner import Planner, SpeedProfile
 from roburoc_driver.protocol.budget import measured_load_percent
 from roburoc_driver.protocol.cia402 import State402
+from roburoc_driver.protocol.clock import CLOCKS
 from roburoc_driver.protocol.nodes import DRIVE_IDS
 from roburoc_driver.protocol.schedule import SyncSchedule, sync_counter
-from roburoc_driver.vocabulary import Command, DriveMode, Estimate, Reference
+from roburoc_driver.vocabulary import DriveMode, Estimate
 
 
 @dataclass(frozen=True)
@@ -51,6 +50,8 @@ class RunConfig:
     def validate(self, params: Params) -> None:
         """Every option checked before anything opens a bus or writes a file."""
         check_controller(self.controller)
+        if self.clock not in CLOCKS:
+            raise ConfigError(f"unknown clock {self.clock!r}: choose one of {', '.join(CLOCKS)}")
         if not 1.0 <= self.rate_hz <= params.loop.max_rate_hz:
             raise ConfigError(f"--rate must be in [1, {params.loop.max_rate_hz:g}] Hz")
         vmax = params.drive.max_speed * params.geometry.wheel_radius
@@ -99,6 +100,8 @@ class RunResult:
 
 
 class Loop:
+    """Paces the ticks and does the bus I/O around :meth:`Cycle.step`."""
+
     def __init__(
         self,
         params: Params,
@@ -125,186 +128,130 @@ class Loop:
             ),
         )
         self.odometry = Fusion(params)
+        self.cycle = Cycle(
+            self.odometry,
+            self.planner,
+            self.controller,
+            controller_name=cfg.controller,
+            path_spec=cfg.path.spec,
+            duration=cfg.duration,
+        )
+        self.pacer = make_pacer(cfg.clock, self.T)
         self.result = RunResult()
         self._emcy: list[tuple[int, int]] = []
         master.emcy_callbacks.append(lambda node, code, reg: self._emcy.append((node, code)))
         self.schedule = SyncSchedule.build(cfg.rate_hz, params.sensors.own_rates())
 
-    def _event(self, t: float, kind: str, text: str, node: str | None = None) -> None:
-        self.result.events.append({"t": t, "kind": kind, "text": text, "node": node})
-        if self.log:
-            self.log.event(t, kind, text, node)
-
-    def _send_command(
-        self, snap: Snapshot, cmd: Command, *, enable: bool, quick_stop: bool
-    ) -> None:
+    def _send_command(self, snap: Snapshot, out: Output) -> None:
         with self.master.batch():
-            self._send_rpdos(snap, cmd, enable=enable, quick_stop=quick_stop)
+            for i, node in enumerate(DRIVE_IDS):
+                self.master.send(*self.devices.drive_rpdo(node, *_drive_targets(snap, i, out)))
+            cmd = out.cmd
+            self.master.send(*self.devices.pump_rpdo(cmd.pump_mode, cmd.pump_target))
 
-    def _send_rpdos(self, snap: Snapshot, cmd: Command, *, enable: bool, quick_stop: bool) -> None:
-        for i, node in enumerate(DRIVE_IDS):
-            cw = controlword_for(snap.drives[i].state, enable=enable, quick_stop=quick_stop)
-            if quick_stop or not enable or snap.drives[i].state is not State402.OPERATION_ENABLED:
-                torque = velocity = 0.0
-            elif cmd.mode is DriveMode.CST:
-                torque, velocity = cmd.wheels[i], 0.0
-            else:
-                torque, velocity = 0.0, cmd.wheels[i]
-            self.master.send(*self.devices.drive_rpdo(node, cw, torque, velocity))
-        self.master.send(*self.devices.pump_rpdo(cmd.pump_mode, cmd.pump_target))
+    def _read(self, k: int, slot: Slot, last_n: int) -> tuple[Tick, set[int], float]:
+        """SYNC, the tick's TPDOs, the snapshot and the supervision facts."""
+        self.master.heartbeat()
+        counter = sync_counter(k)
+        self.master.send_sync(counter)
+        expected = set(self.schedule.expected(counter))
+        t_wait = time.monotonic()
+        timeout = self.pacer.tpdo_timeout(slot)
+        missing = self.devices.wait_for(expected, timeout) if expected else set()
+        wait_ms = (time.monotonic() - t_wait) * 1e3
+        if missing and k > 2:
+            self.result.missing_tpdo_ticks += 1
+        snap = self.devices.snapshot()
+        emcy, self._emcy = self._emcy, []
+        supervise = k > SUPERVISE_AFTER
+        tick = Tick(
+            k,
+            slot.n * self.T,
+            (slot.n - last_n) * self.T if last_n >= 0 else self.T,
+            snap,
+            tuple(h.spec.node_id for h in self.master.silent_nodes()) if supervise else (),
+            tuple((h.spec.node_id, h.nmt_state or 0) for h in self.master.not_operational())
+            if supervise
+            else (),
+            tuple(emcy),
+        )
+        return tick, missing, wait_ms
+
+    def _report(self, events: tuple[Event, ...]) -> None:
+        for ev in events:
+            if ev.stop_kind is not None:
+                self.result.safe_stops.append(
+                    {"t": ev.t, "kind": ev.stop_kind, "node": ev.node, "text": ev.text}
+                )
+            self.result.events.append(
+                {"t": ev.t, "kind": ev.kind, "text": ev.text, "node": ev.node}
+            )
+            if self.log:
+                self.log.event(ev.t, ev.kind, ev.text, ev.node)
+            if ev.say is not None:
+                self.progress(ev.say)
 
     def run(self) -> RunResult:
-        r, T, cfg = self.result, self.T, self.cfg
-        lockstep = cfg.clock == "lockstep"
-        phase = "enable"  # enable -> run -> settle -> stopping
-        phase_t = 0.0
-        stop_reason: safety.StopReason | None = None
-        still_since: float | None = None
-        enable_deadline = 3.0
-        t0 = time.monotonic()
+        r, pacer = self.result, self.pacer
+        state = CycleState()
+        t0 = pacer.start()
         self.master.tap.take_counts()
-        k = 0  # ticks run
-        n = 0  # deadline slot of this tick (n >= k once deadlines are skipped)
-        last_n = -1
-        est: Estimate | None = None
+        k, n, last_n = 0, 0, -1  # ticks run, deadline slot, previous slot
+        out: Output | None = None
         while True:
-            deadline = t0 + n * T
-            if not lockstep:
-                delay = deadline - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-                elif -delay > T:
-                    behind = int(-delay / T)
-                    r.skipped += behind
-                    n += behind
-                    deadline = t0 + n * T
-            start = time.monotonic()
-            lateness = 0.0 if lockstep else (start - deadline) * 1e3
-            self.master.heartbeat()
-            counter = sync_counter(k)
-            self.master.send_sync(counter)
-            t = n * T
-            expected = set(self.schedule.expected(counter))
-            wait_until = 0.2 if lockstep else max(0.0, deadline + 0.5 * T - time.monotonic())
-            t_wait = time.monotonic()
-            missing = self.devices.wait_for(expected, wait_until) if expected else set()
-            wait_ms = (time.monotonic() - t_wait) * 1e3
-            if missing and k > 2:
-                r.missing_tpdo_ticks += 1
-            snap = self.devices.snapshot()
-            est = self.odometry.update(snap, t, (n - last_n) * T if last_n >= 0 else T)
+            slot = pacer.wait(n)
+            n = slot.n
+            tick, missing, wait_ms = self._read(k, slot, last_n)
             last_n = n
-            ref: Reference | None = None
-            cmd = Command.stop()
-            enable = phase in ("enable", "run", "settle")
-            quick_stop = phase == "stopping" and stop_reason is not None
-
-            # Supervision: heartbeats, NMT states, EMCY, drive faults, bumpers.
-            emcy, self._emcy = self._emcy, []
-            for node, code in emcy:
-                text = f"{describe(node)}: EMCY 0x{code:04X} {EMCY_TEXT.get(code, '')}".strip()
-                self._event(t, "emcy", text, describe(node))
-            if stop_reason is None and phase in ("enable", "run") and k > 2:
-                silent = [h.spec.node_id for h in self.master.silent_nodes()]
-                notop = [(h.spec.node_id, h.nmt_state) for h in self.master.not_operational()]
-                reason = safety.check(snap, silent, notop, emcy, enabled=phase == "run")
-                if reason is not None:
-                    stop_reason = reason
-                    r.safe_stops.append(
-                        {"t": t, "kind": reason.kind, "node": reason.node, "text": reason.text}
-                    )
-                    self._event(t, "safe-stop", reason.text, reason.node)
-                    self.progress(f"SAFE STOP: {reason.text}")
-                    phase, phase_t, quick_stop = "stopping", t, True
-
-            if phase == "enable":
-                states = [d.state for d in snap.drives]
-                if all(s is State402.OPERATION_ENABLED for s in states) and k > 1:
-                    phase, phase_t = "run", t
-                    self._event(t, "enabled", "all drives OPERATION ENABLED")
-                    self.progress(f"drives enabled at t={t:.2f} s; following {cfg.path.spec}")
-                elif t > enable_deadline:
-                    bad = [
-                        f"{describe(n)}: {s.value}"
-                        for n, s in zip(DRIVE_IDS, states, strict=True)
-                        if s is not State402.OPERATION_ENABLED
-                    ]
-                    raise NetworkError("drives did not reach OPERATION ENABLED: " + "; ".join(bad))
-            elif phase == "run":
-                was_held = self.planner.obstacle
-                ref = self.planner.reference(est.x, est.y, t, est.ranges[0])
-                if self.planner.obstacle != was_held:
-                    text = (
-                        f"obstacle {est.ranges[0]:.2f} m ahead: holding"
-                        if self.planner.obstacle
-                        else "obstacle cleared: moving on"
-                    )
-                    self._event(t, "obstacle", text)
-                    self.progress(text)
-                cmd = self.controller.step(est, ref)
-                if not all(math.isfinite(w) for w in (*cmd.wheels, cmd.pump_target)):
-                    text = f"controller {cfg.controller} produced a non-finite command {cmd.wheels}"
-                    r.safe_stops.append({"t": t, "kind": "controller", "node": None, "text": text})
-                    self._event(t, "safe-stop", text)
-                    self.progress(f"SAFE STOP: {text}")
-                    stop_reason = safety.StopReason("controller", None, text)
-                    phase, phase_t, quick_stop, cmd = "stopping", t, True, Command.stop()
-                if ref.done or t - phase_t >= cfg.duration:
-                    r.completed = ref.done
-                    if abs(est.u) < 0.02:
-                        still_since = t if still_since is None else still_since
-                    if t - phase_t >= cfg.duration or (
-                        still_since is not None and t - still_since > 0.3
-                    ):
-                        phase, phase_t = "settle", t
-                        self._event(t, "done", "path complete" if ref.done else "duration reached")
-                        cmd = Command.stop()
-            elif phase == "settle":
-                enable = t - phase_t < 0.3  # hold zero speed, then shut down (brakes on)
-                if t - phase_t > 0.6:
-                    phase, phase_t = "stopping", t
-            elif phase == "stopping":
-                enable = False
-                if t - phase_t > (0.5 if stop_reason else 0.1):
-                    break
-
-            self._send_command(snap, cmd, enable=enable, quick_stop=quick_stop)
+            state, out = self.cycle.step(state, tick)
+            self._report(out.events)
+            if out.finished:
+                break
+            self._send_command(tick.snap, out)
             end = time.monotonic()
-            work_ms = (end - start) * 1e3
-            overrun = not lockstep and end > t0 + (n + 1) * T
+            work_ms = (end - slot.start) * 1e3
+            overrun = pacer.overran(end, slot)
             r.overruns += int(overrun)
-            if phase != "enable":
-                r.lateness_ms.append(lateness)
+            if state.phase is not Phase.ENABLE:
+                r.lateness_ms.append(slot.lateness_ms)
                 r.work_ms.append(work_ms)
             if self.log:
-                self.log.filter(t, self.odometry)
-                self.log.tick(
-                    t,
-                    snap,
-                    est,
-                    ref,
-                    cmd,
-                    {
-                        "tick": k,
-                        "t": t,
-                        "lateness_ms": lateness,
-                        "work_ms": work_ms,
-                        "wait_ms": wait_ms,
-                        "overrun": overrun,
-                        "missing": sorted(missing),
-                    },
-                )
+                self.log.filter(tick.t, self.odometry)
+                timing = {
+                    "tick": k,
+                    "t": tick.t,
+                    "lateness_ms": slot.lateness_ms,
+                    "work_ms": work_ms,
+                    "wait_ms": wait_ms,
+                    "overrun": overrun,
+                    "missing": sorted(missing),
+                }
+                self.log.tick(tick.t, tick.snap, out.est, out.ref, out.cmd, timing)
             k += 1
             n += 1
             r.ticks = k
+        r.completed = state.completed
+        r.skipped = pacer.skipped
         r.wall_s = time.monotonic() - t0
-        r.sim_s = n * T
+        r.sim_s = n * self.T
         r.bus_load_percent = measured_load_percent(
             self.master.tap.take_counts(), r.wall_s, self.p.bus.bitrate
         )
-        r.final_estimate = est
+        r.final_estimate = out.est if out is not None else None
         r.bad_frames = self.devices.decode_errors
         return r
+
+
+def _drive_targets(snap: Snapshot, i: int, out: Output) -> tuple[int, float, float]:
+    """Controlword, torque and velocity of drive ``i`` this tick: targets only reach an
+    enabled drive, and only in the command's mode."""
+    drive = snap.drives[i]
+    cw = controlword_for(drive.state, enable=out.enable, quick_stop=out.quick_stop)
+    if out.quick_stop or not out.enable or drive.state is not State402.OPERATION_ENABLED:
+        return cw, 0.0, 0.0
+    if out.cmd.mode is DriveMode.CST:
+        return cw, out.cmd.wheels[i], 0.0
+    return cw, 0.0, out.cmd.wheels[i]
 
 
 def run_driver(

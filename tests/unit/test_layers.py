@@ -1,7 +1,8 @@
 """The layers point down: checked from the AST of every source file (docs/architecture.md).
 
 errors -> protocol, bus, logs -> vocabulary -> model -> solvers -> devices, estimation,
-planning, control, safety, network, driver log -> loop -> experiments, benches -> cli.
+planning, control, safety, network, driver log -> loop (cycle, pacing) -> experiments,
+benches -> cli.
 A module may import its own layer or lower ones; the emulator imports only errors, the
 contract, the bus, the logs and the model.  No import cycle between files, counting imports
 inside functions and under ``TYPE_CHECKING``.
@@ -32,6 +33,8 @@ RANK = {
     "roburoc_driver.network": 5,
     "roburoc_driver.logs.driver_log": 5,
     "roburoc_driver.loop": 6,
+    "roburoc_driver.cycle": 6,
+    "roburoc_driver.pacing": 6,
     "roburoc_driver.experiments": 7,
     "roburoc_driver.bench": 7,
     "firmware_emulator": 7,  # for who may import it: experiments start the emulator child
@@ -93,8 +96,9 @@ def _resolve(target: str, modules: dict[str, Path]) -> str | None:
 
 
 def _rank(name: str) -> int:
-    best = max((p for p in RANK if name == p or name.startswith(p + ".")), key=len)
-    return RANK[best]
+    matches = [p for p in RANK if name == p or name.startswith(p + ".")]
+    assert matches, f"{name} has no layer: add it to RANK (and docs/architecture.md)"
+    return RANK[max(matches, key=len)]
 
 
 def _graph() -> dict[str, set[str]]:

@@ -1,0 +1,234 @@
+"""One control tick without a bus: ``Cycle.step(state, tick) -> (state, output)``.
+
+The loop (:mod:`roburoc_driver.loop`) paces the ticks and does the I/O: it sends the SYNC,
+waits for the TPDOs, freezes a :class:`Snapshot`, gathers the supervision facts (silent
+nodes, NMT states, EMCY) into a :class:`Tick`, calls :meth:`Cycle.step`, then sends the
+output's RPDOs and logs.  Everything decided in between - estimate, reference, safety,
+the phase machine, the command - is here, so it can be driven tick by tick in a test.
+
+The phase machine is explicit, immutable data (:class:`CycleState`); the estimator,
+planner and controller keep their own filter and integrator state in their objects, as
+the vocabulary allows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import Enum
+
+from roburoc_driver import safety
+from roburoc_driver.devices.proxies import Snapshot
+from roburoc_driver.errors import NetworkError
+from roburoc_driver.estimation.fusion import Fusion
+from roburoc_driver.network import EMCY_TEXT, describe
+from roburoc_driver.planning.planner import Planner
+from roburoc_driver.protocol.cia402 import State402
+from roburoc_driver.protocol.nodes import DRIVE_IDS
+from roburoc_driver.vocabulary import Command, Controller, Estimate, Reference
+
+ENABLE_DEADLINE_S = 3.0  # drives must be OPERATION ENABLED by then
+STILL_SPEED = 0.02  # m/s: below this at the path's end the robot counts as standing
+STILL_FOR_S = 0.3  # standing this long ends the run
+SETTLE_HOLD_S = 0.3  # settle: hold zero speed, then shut down (brakes on)
+SETTLE_S = 0.6
+STOP_S = 0.1  # stopping after a normal end
+SAFE_STOP_S = 0.5  # stopping after a safe stop (quick stop ramp)
+SUPERVISE_AFTER = 2  # ticks: the first ones may miss heartbeats and TPDOs
+
+
+class Phase(Enum):
+    ENABLE = "enable"  # walking the drives to OPERATION ENABLED
+    RUN = "run"  # following the path
+    SETTLE = "settle"  # path done: hold zero, then disable
+    STOPPING = "stopping"  # disabled (or quick stop after a safe stop), then finished
+
+
+@dataclass(frozen=True)
+class CycleState:
+    phase: Phase = Phase.ENABLE
+    phase_t: float = 0.0  # when the phase began, s
+    stop_reason: safety.StopReason | None = None
+    still_since: float | None = None
+    completed: bool = False  # the path's end was reached
+
+
+@dataclass(frozen=True)
+class Tick:
+    """What the loop learnt from the bus this tick."""
+
+    k: int  # ticks run before this one
+    t: float  # loop time, s
+    dt: float  # since the previous tick, s
+    snap: Snapshot
+    silent: tuple[int, ...] = ()  # nodes whose heartbeat stopped
+    not_operational: tuple[tuple[int, int], ...] = ()  # (node, NMT state)
+    emcy: tuple[tuple[int, int], ...] = ()  # (node, code) since the previous tick
+
+
+@dataclass(frozen=True)
+class Event:
+    t: float
+    kind: str  # boot, enabled, emcy, safe-stop, obstacle, done
+    text: str
+    node: str | None = None
+    say: str | None = None  # the progress line, when there is one
+    stop_kind: str | None = None  # a safe stop: why (safety.StopReason.kind or "controller")
+
+
+@dataclass(frozen=True)
+class Output:
+    est: Estimate
+    ref: Reference | None
+    cmd: Command
+    enable: bool
+    quick_stop: bool
+    events: tuple[Event, ...] = ()
+    finished: bool = False  # the run is over: nothing more is sent
+
+
+class Cycle:
+    """The decisions of one tick, given the estimator, planner and controller."""
+
+    def __init__(
+        self,
+        estimator: Fusion,
+        planner: Planner,
+        controller: Controller,
+        *,
+        controller_name: str,
+        path_spec: str,
+        duration: float,
+    ) -> None:
+        self.estimator, self.planner, self.controller = estimator, planner, controller
+        self.controller_name, self.path_spec, self.duration = controller_name, path_spec, duration
+
+    def step(self, state: CycleState, tick: Tick) -> tuple[CycleState, Output]:
+        t, events = tick.t, []
+        est = self.estimator.update(tick.snap, t, tick.dt)
+        for node, code in tick.emcy:
+            text = f"{describe(node)}: EMCY 0x{code:04X} {EMCY_TEXT.get(code, '')}".strip()
+            events.append(Event(t, "emcy", text, describe(node)))
+        state, stop = self._supervise(state, tick)
+        if stop is not None:
+            events.append(stop)  # the phase is STOPPING now: quick stop from this tick on
+        return _PHASES[state.phase](self, state, tick, est, events)
+
+    def _supervise(self, state: CycleState, tick: Tick) -> tuple[CycleState, Event | None]:
+        """Heartbeats, NMT states, EMCY, drive faults, bumpers: the first reason to stop."""
+        if state.stop_reason is not None or state.phase not in (Phase.ENABLE, Phase.RUN):
+            return state, None
+        if tick.k <= SUPERVISE_AFTER:
+            return state, None
+        reason = safety.check(
+            tick.snap,
+            list(tick.silent),
+            list(tick.not_operational),
+            list(tick.emcy),
+            enabled=state.phase is Phase.RUN,
+        )
+        if reason is None:
+            return state, None
+        new = dataclasses.replace(state, phase=Phase.STOPPING, phase_t=tick.t, stop_reason=reason)
+        say = f"SAFE STOP: {reason.text}"
+        return new, Event(tick.t, "safe-stop", reason.text, reason.node, say, reason.kind)
+
+    # --- the phases ---------------------------------------------------------------------
+    def _enable(
+        self, state: CycleState, tick: Tick, est: Estimate, events: list[Event]
+    ) -> tuple[CycleState, Output]:
+        states = [d.state for d in tick.snap.drives]
+        t = tick.t
+        if all(s is State402.OPERATION_ENABLED for s in states) and tick.k > 1:
+            state = dataclasses.replace(state, phase=Phase.RUN, phase_t=t)
+            say = f"drives enabled at t={t:.2f} s; following {self.path_spec}"
+            events.append(Event(t, "enabled", "all drives OPERATION ENABLED", None, say))
+        elif t > ENABLE_DEADLINE_S:
+            bad = [
+                f"{describe(n)}: {s.value}"
+                for n, s in zip(DRIVE_IDS, states, strict=True)
+                if s is not State402.OPERATION_ENABLED
+            ]
+            raise NetworkError("drives did not reach OPERATION ENABLED: " + "; ".join(bad))
+        return state, Output(est, None, Command.stop(), True, False, tuple(events))
+
+    def _run(
+        self, state: CycleState, tick: Tick, est: Estimate, events: list[Event]
+    ) -> tuple[CycleState, Output]:
+        t = tick.t
+        was_held = self.planner.obstacle
+        ref = self.planner.reference(est.x, est.y, t, est.ranges[0])
+        if self.planner.obstacle != was_held:
+            text = (
+                f"obstacle {est.ranges[0]:.2f} m ahead: holding"
+                if self.planner.obstacle
+                else "obstacle cleared: moving on"
+            )
+            events.append(Event(t, "obstacle", text, None, text))
+        cmd = self.controller.step(est, ref)
+        if not all(math.isfinite(w) for w in (*cmd.wheels, cmd.pump_target)):
+            text = f"controller {self.controller_name} produced a non-finite command {cmd.wheels}"
+            events.append(Event(t, "safe-stop", text, None, f"SAFE STOP: {text}", "controller"))
+            reason = safety.StopReason("controller", None, text)
+            state = dataclasses.replace(state, phase=Phase.STOPPING, phase_t=t, stop_reason=reason)
+            cmd = Command.stop()
+            return self._done(state, tick, est, ref, cmd, events, quick_stop=True)
+        return self._done(state, tick, est, ref, cmd, events, quick_stop=False)
+
+    def _done(
+        self,
+        state: CycleState,
+        tick: Tick,
+        est: Estimate,
+        ref: Reference,
+        cmd: Command,
+        events: list[Event],
+        *,
+        quick_stop: bool,
+    ) -> tuple[CycleState, Output]:
+        """End of the path or of the time: once the robot stands (or time is up), settle.
+        Judged against the phase start of the run, also on the tick a safe stop began."""
+        t = tick.t
+        run_t = state.phase_t
+        if ref.done or t - run_t >= self.duration:
+            state = dataclasses.replace(state, completed=ref.done)
+            if abs(est.u) < STILL_SPEED:
+                still = t if state.still_since is None else state.still_since
+                state = dataclasses.replace(state, still_since=still)
+            if t - run_t >= self.duration or (
+                state.still_since is not None and t - state.still_since > STILL_FOR_S
+            ):
+                state = dataclasses.replace(state, phase=Phase.SETTLE, phase_t=t)
+                text = "path complete" if ref.done else "duration reached"
+                events.append(Event(t, "done", text))
+                cmd = Command.stop()
+        return state, Output(est, ref, cmd, True, quick_stop, tuple(events))
+
+    def _settle(
+        self, state: CycleState, tick: Tick, est: Estimate, events: list[Event]
+    ) -> tuple[CycleState, Output]:
+        enable = tick.t - state.phase_t < SETTLE_HOLD_S
+        if tick.t - state.phase_t > SETTLE_S:
+            state = dataclasses.replace(state, phase=Phase.STOPPING, phase_t=tick.t)
+        return state, Output(est, None, Command.stop(), enable, False, tuple(events))
+
+    def _stopping(
+        self, state: CycleState, tick: Tick, est: Estimate, events: list[Event]
+    ) -> tuple[CycleState, Output]:
+        hold = SAFE_STOP_S if state.stop_reason else STOP_S
+        finished = tick.t - state.phase_t > hold
+        quick_stop = state.stop_reason is not None
+        return state, Output(est, None, Command.stop(), False, quick_stop, tuple(events), finished)
+
+
+_PHASES: dict[
+    Phase,
+    Callable[[Cycle, CycleState, Tick, Estimate, list[Event]], tuple[CycleState, Output]],
+] = {
+    Phase.ENABLE: Cycle._enable,
+    Phase.RUN: Cycle._run,
+    Phase.SETTLE: Cycle._settle,
+    Phase.STOPPING: Cycle._stopping,
+}
