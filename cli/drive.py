@@ -14,6 +14,7 @@ from cli.common import (
     print_json,
     run_options,
 )
+from roburoc_driver.protocol.clock import CLOCKS
 
 
 @click.command()
@@ -22,7 +23,7 @@ from cli.common import (
 @run_options()
 @click.option(
     "--clock",
-    type=click.Choice(("realtime", "lockstep")),
+    type=click.Choice(CLOCKS),
     default="realtime",
     show_default=True,
     help="How the emulator on the bus runs (lockstep: wait for every TPDO).",

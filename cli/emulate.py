@@ -5,7 +5,7 @@ from __future__ import annotations
 import click
 
 from cli.common import bus_option, handle_errors, params_option
-from firmware_emulator.clock import CLOCKS
+from roburoc_driver.protocol.clock import CLOCKS
 
 
 @click.command()

@@ -7,6 +7,7 @@ import sys
 import click
 
 from cli.common import EXIT_SAFE_STOP, handle_errors, params_option, print_json, run_options
+from roburoc_driver.protocol.clock import CLOCKS
 
 # The built-in run: gentle rolling ground under an 8 m line, about 15 s of driving.
 SIM_SCENE = "sine-ground:amplitude=0.04,wavelength=2.5"
@@ -18,7 +19,7 @@ SIM_PATH = "line:length=8"
 @params_option
 @click.option(
     "--clock",
-    type=click.Choice(("realtime", "lockstep")),
+    type=click.Choice(CLOCKS),
     default="realtime",
     show_default=True,
     help="realtime: hardware-like timing. lockstep: deterministic, fast.",

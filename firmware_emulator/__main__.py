@@ -7,9 +7,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from firmware_emulator.clock import CLOCKS
 from firmware_emulator.serve import serve
 from roburoc_driver.errors import ConfigError, RoburocError
+from roburoc_driver.protocol.clock import CLOCKS
 
 
 def main(argv: list[str] | None = None) -> int:

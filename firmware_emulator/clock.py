@@ -10,8 +10,6 @@ from __future__ import annotations
 import queue
 import time
 
-CLOCKS = ("realtime", "lockstep")
-
 
 class RealtimePacer:
     """Absolute step deadlines on the monotonic clock."""

@@ -36,6 +36,7 @@ from roburoc_driver.logs.mcap_log import McapLog
 from roburoc_driver.logs.schemas import EMULATOR_EVENT_SCHEMA, TRUTH_SCHEMA
 from roburoc_driver.model.params import Params
 from roburoc_driver.model.terrain import Scene
+from roburoc_driver.protocol.clock import Clock
 from roburoc_driver.protocol.nmt import COB_HEARTBEAT, COB_SYNC, NODE_ID_MASK
 from roburoc_driver.protocol.nodes import NODES, resolve_node
 
@@ -88,7 +89,8 @@ class Emulator:
         log_path: str | None = None,
         faults: tuple[Fault, ...] = (),
     ) -> None:
-        self.params, self.scene, self.spec, self.clock = params, scene, bus, clock
+        self.params, self.scene, self.spec = params, scene, bus
+        self.clock = Clock(clock)
         self.faults = list(faults)
         self.ctx = EmulatorContext(params, clock)
         self.log = McapLog(log_path, profile="roburoc-emulator") if log_path else None
@@ -190,7 +192,7 @@ class Emulator:
     def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
         self.sync_count += 1
         counter = data[0] if len(data) >= 1 else None
-        if self.clock == "lockstep":
+        if self.clock is Clock.LOCKSTEP:
             self.gate.post(counter)
         else:
             for node in self.nodes:
@@ -223,12 +225,12 @@ class Emulator:
             node.physics_step(world, dt)
         world.step()
         if self.log and world.steps % self.params.physics.truth_decimation == 0:
-            t_ns = time.time_ns() if self.clock == "realtime" else int(round(world.t * 1e9))
+            t_ns = time.time_ns() if self.clock is Clock.REALTIME else int(round(world.t * 1e9))
             self.log.write("/truth/state", world.truth(), t_ns)
 
     def _physics(self) -> None:
         world = self.world
-        if self.clock == "realtime":
+        if self.clock is Clock.REALTIME:
             pacer = RealtimePacer(world.dt)
             while not self._stop.is_set():
                 pacer.wait()
@@ -248,7 +250,8 @@ class Emulator:
     def _event(self, kind: str, text: str) -> None:
         log.info("%s: %s", kind, text)
         if self.log:
-            t_ns = time.time_ns() if self.clock == "realtime" else int(round(self.ctx.now() * 1e9))
+            realtime = self.clock is Clock.REALTIME
+            t_ns = time.time_ns() if realtime else int(round(self.ctx.now() * 1e9))
             self.log.write("/truth/events", {"t": self.ctx.now(), "kind": kind, "text": text}, t_ns)
 
     def wait(self, timeout: float | None = None) -> bool:

@@ -31,7 +31,7 @@ from roburoc_driver.planning.paths import Path
 from roburoc_driver.planning.planner import Planner, SpeedProfile
 from roburoc_driver.protocol.budget import measured_load_percent
 from roburoc_driver.protocol.cia402 import State402
-from roburoc_driver.protocol.clock import CLOCKS
+from roburoc_driver.protocol.clock import CLOCKS, Clock
 from roburoc_driver.protocol.nodes import DRIVE_IDS
 from roburoc_driver.protocol.schedule import SyncSchedule, sync_counter
 from roburoc_driver.vocabulary import DriveMode, Estimate
@@ -278,7 +278,7 @@ def run_driver(
     try:
         loop = Loop(params, master, devices, cfg, log, progress)
         progress(f"bus {bus} ({bus.source}); booting the CANopen network")
-        if cfg.clock == "lockstep":
+        if Clock(cfg.clock) is Clock.LOCKSTEP:
             master.for_lockstep()
         master.boot(period_s=loop.T, drive_mode=loop.controller.mode.value, progress=progress)
         if log:
