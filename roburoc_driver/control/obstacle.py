@@ -1,4 +1,4 @@
-"""Obstacle-crossing controllers for straight step crossings (DESIGN.md capability 2).
+"""Obstacle-crossing controllers for straight step crossings (shared/DESIGN.md, capability 2).
 
 ``EqualRateController`` is the study's baseline: every wheel at the same rate ``v / r`` in
 cyclic synchronous velocity mode, the drives' velocity loops deciding the torques.

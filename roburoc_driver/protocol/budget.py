@@ -14,7 +14,8 @@ def frame_bits_worst(dlc: int) -> int:
     """Bits on the wire of a classical 11-bit-id data frame with worst-case bit stuffing.
 
     47 fixed bits (SOF..IFS) + 8n data bits + at most one stuff bit per 4 bits over the
-    34 + 8n stuffable bits (SOF through CRC): the 135-bit 8-byte frame of DESIGN.md.
+    34 + 8n stuffable bits (SOF through CRC): the 135-bit 8-byte frame of the design
+    notes (shared/DESIGN.md).
     """
     if not 0 <= dlc <= 8:
         raise ValueError(f"classical CAN carries 0-8 bytes, not {dlc}")
