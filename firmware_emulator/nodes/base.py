@@ -19,6 +19,7 @@ import canopen
 from canopen.nmt import NmtSlave
 
 from firmware_emulator.context import EmulatorContext
+from firmware_emulator.physics.ports import Physics
 from roburoc_driver.protocol.nmt import COB_HEARTBEAT, NmtCommand, NmtState
 from roburoc_driver.protocol.nodes import NodeSpec
 from roburoc_driver.protocol.od import object_dictionary, variable
@@ -238,5 +239,5 @@ class FirmwareNode:
     def sample(self, name: str) -> Record:
         raise NotImplementedError
 
-    def physics_step(self, world: Any, dt: float) -> None:
-        pass
+    def physics_step(self, world: Physics, dt: float) -> None:
+        """Write this device's actuator command to the world and read its sensors."""

@@ -13,12 +13,14 @@ from __future__ import annotations
 
 import math
 import struct
-from typing import Any
 
+from firmware_emulator.context import EmulatorContext
 from firmware_emulator.nodes.base import FirmwareNode
+from firmware_emulator.physics.ports import Physics, WheelActuation
 from roburoc_driver.protocol.cia402 import State402, next_state, statusword
 from roburoc_driver.protocol.modes import DriveMode
 from roburoc_driver.protocol.nmt import NmtState
+from roburoc_driver.protocol.nodes import NodeSpec
 from roburoc_driver.protocol.od import variable
 from roburoc_driver.protocol.records import DriveCommand, DriveStatus, Record
 
@@ -30,7 +32,7 @@ STOPPED_SPEED = 0.05  # rad/s: below this the wheel counts as standing
 class DriveFirmware(FirmwareNode):
     device_type = "drive"
 
-    def __init__(self, spec: Any, ctx: Any, wheel: int) -> None:
+    def __init__(self, spec: NodeSpec, ctx: EmulatorContext, wheel: int) -> None:
         super().__init__(spec, ctx)
         self.wheel = wheel
         d = self.params.drive
@@ -109,9 +111,9 @@ class DriveFirmware(FirmwareNode):
         )
 
     # --- physics side ---------------------------------------------------------------------
-    def physics_step(self, world: Any, dt: float) -> None:
+    def physics_step(self, world: Physics, dt: float) -> None:
         d = self.params.drive
-        w = world.wheel_speeds[self.wheel]
+        w = world.wheel_speed(self.wheel)
         self.speed = w
         with self.lock:
             now = self.ctx.now()
@@ -147,5 +149,4 @@ class DriveFirmware(FirmwareNode):
             self.torque = 0.0
         else:
             self.torque += (cmd - self.torque) * min(1.0, dt / d.torque_time_constant)
-        world.wheel_torque[self.wheel] = self.torque
-        world.brake[self.wheel] = brake
+        world.actuate_wheel(self.wheel, WheelActuation(self.torque, brake))

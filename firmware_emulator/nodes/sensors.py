@@ -5,9 +5,12 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from firmware_emulator.context import EmulatorContext
 from firmware_emulator.nodes.base import FirmwareNode
+from firmware_emulator.physics.ports import Physics, PumpActuation
 from roburoc_driver.protocol.modes import PumpMode
 from roburoc_driver.protocol.nmt import NmtState
+from roburoc_driver.protocol.nodes import NodeSpec
 from roburoc_driver.protocol.records import (
     BumperSample,
     GnssFix,
@@ -23,7 +26,7 @@ from roburoc_driver.protocol.records import (
 class PumpFirmware(FirmwareNode):
     device_type = "pump"
 
-    def __init__(self, spec: Any, ctx: Any) -> None:
+    def __init__(self, spec: NodeSpec, ctx: EmulatorContext) -> None:
         super().__init__(spec, ctx)
         self.mode = PumpMode.PASSIVE
         self.target = 0.0
@@ -45,10 +48,9 @@ class PumpFirmware(FirmwareNode):
     def on_master_lost(self) -> None:
         self.mode = PumpMode.LOCKED  # hold the pose rather than let the robot sag
 
-    def physics_step(self, world: Any, dt: float) -> None:
-        world.pump.mode = self.mode
-        world.pump.target = self.target
-        self.angles = world.pitch
+    def physics_step(self, world: Physics, dt: float) -> None:
+        world.actuate_pump(PumpActuation(self.mode, self.target))
+        self.angles = world.pitch_angles()
         h = self.params.hydraulics
         self.pressure = h.base_pressure + h.pressure_per_torque * world.coupling_torque()
 
@@ -65,13 +67,13 @@ class PumpFirmware(FirmwareNode):
 class InclinometerFirmware(FirmwareNode):
     device_type = "inclinometer"
 
-    def __init__(self, spec: Any, ctx: Any, module: int) -> None:
+    def __init__(self, spec: NodeSpec, ctx: EmulatorContext, module: int) -> None:
         super().__init__(spec, ctx)
         self.module = module
         self.attitude = (0.0, 0.0)
         self._rng = ctx.rng(spec.node_id)
 
-    def physics_step(self, world: Any, dt: float) -> None:
+    def physics_step(self, world: Physics, dt: float) -> None:
         if world.steps % 2 == 0:  # 250 Hz sampling, plenty for a 100 Hz SYNC
             self.attitude = world.module_attitude(self.module)
 
@@ -87,14 +89,14 @@ class InclinometerFirmware(FirmwareNode):
 class UltrasonicFirmware(FirmwareNode):
     device_type = "ultrasonic"
 
-    def __init__(self, spec: Any, ctx: Any, front: bool) -> None:
+    def __init__(self, spec: NodeSpec, ctx: EmulatorContext, front: bool) -> None:
         super().__init__(spec, ctx)
         self.front = front
         self.range: float | None = None
         self._next = 0.0
         self._rng = ctx.rng(spec.node_id)
 
-    def physics_step(self, world: Any, dt: float) -> None:
+    def physics_step(self, world: Physics, dt: float) -> None:
         if world.t >= self._next:  # the transducer pings at its own 20 Hz
             self._next = world.t + 1.0 / self.params.sensors.ultrasonic_rate_hz
             r = world.ultrasonic(self.front)
@@ -114,13 +116,13 @@ class UltrasonicFirmware(FirmwareNode):
 class BumperFirmware(FirmwareNode):
     device_type = "bumper"
 
-    def __init__(self, spec: Any, ctx: Any, front: bool) -> None:
+    def __init__(self, spec: NodeSpec, ctx: EmulatorContext, front: bool) -> None:
         super().__init__(spec, ctx)
         self.front = front
         self.pressed = False
         self._next_event = 0.0
 
-    def physics_step(self, world: Any, dt: float) -> None:
+    def physics_step(self, world: Physics, dt: float) -> None:
         if world.steps % 5:
             return
         pressed = world.bumper(self.front)
@@ -145,17 +147,17 @@ class ImuFirmware(FirmwareNode):
 
     device_type = "imu"
 
-    def __init__(self, spec: Any, ctx: Any) -> None:
+    def __init__(self, spec: NodeSpec, ctx: EmulatorContext) -> None:
         super().__init__(spec, ctx)
         self._rng = ctx.rng(spec.node_id)
         self.yaw_rate = 0.0
         self.accel = (0.0, 0.0, self.params.physics.gravity)
         self._v_prev: Any = None
 
-    def physics_step(self, world: Any, dt: float) -> None:
-        yaw_rate, accel, v = world.imu(self._v_prev, dt)
-        self._v_prev = v
-        self.yaw_rate, self.accel = yaw_rate, accel
+    def physics_step(self, world: Physics, dt: float) -> None:
+        reading = world.imu_reading(self._v_prev, dt)
+        self._v_prev = reading.velocity
+        self.yaw_rate, self.accel = reading.yaw_rate, reading.specific_force
 
     def sample(self, name: str) -> ImuSample:
         s = self.params.sensors
@@ -173,15 +175,16 @@ class GnssFirmware(FirmwareNode):
 
     device_type = "gnss"
 
-    def __init__(self, spec: Any, ctx: Any) -> None:
+    def __init__(self, spec: NodeSpec, ctx: EmulatorContext) -> None:
         super().__init__(spec, ctx)
         self._rng = ctx.rng(spec.node_id)
         self._next = 0.0
         self.fix = (0.0, 0.0)
 
-    def physics_step(self, world: Any, dt: float) -> None:
-        (x, y, _), _ = world.base_pose()
-        self.fix = (x, y)  # the antenna's true position now; noise is added per fix
+    def physics_step(self, world: Physics, dt: float) -> None:
+        self.fix = (
+            world.antenna_position()
+        )  # the antenna's true position now; noise is added per fix
 
     def sample(self, name: str) -> GnssFix:
         s = self.params.sensors.gnss_noise

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from firmware_emulator.physics.ports import ImuReading, PumpActuation, WheelActuation
 from firmware_emulator.physics.quiet import quiet_fds
 
 with quiet_fds():  # pybullet prints its build time to stdout on import
@@ -26,12 +27,6 @@ from firmware_emulator.physics.robot import WHEEL_LINKS, robot_urdf
 from roburoc_driver.model.params import Geometry, Params
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.protocol.modes import PumpMode
-
-
-@dataclass
-class PumpCommand:
-    mode: PumpMode = PumpMode.PASSIVE
-    target: float = 0.0  # rad, front pitch; rear mirrors
 
 
 @dataclass
@@ -81,11 +76,11 @@ class World:
         )
         for j in self.all_joints:
             c.changeDynamics(self.robot, j, linearDamping=0, angularDamping=0, jointDamping=0)
-        self._wheel_mu = [None] * 6
-        self.wheel_torque = [0.0] * 6  # applied this step, N m
-        self.brake = [False] * 6
+        self._wheel_mu: list[float | None] = [None] * 6
+        self._wheel_torque = [0.0] * 6  # applied this step, N m
+        self._brake = [False] * 6
         self._braking = [False] * 6
-        self.pump = PumpCommand()
+        self._pump = PumpActuation()
         self._pump_target = 0.0  # rate-limited target actually servoed
         self._lock = (0.0, 0.0)
         self._last_pump_mode = PumpMode.PASSIVE
@@ -155,7 +150,7 @@ class World:
 
     def settle(self, seconds: float = 0.3) -> None:
         """Let the robot sit down on its tyres (brakes on), then start the clock at 0."""
-        self.brake = [True] * 6
+        self._brake = [True] * 6
         for _ in range(int(seconds / self.dt)):
             self.step()
         self.t = 0.0
@@ -171,6 +166,28 @@ class World:
     def wheel_speeds(self) -> list[float]:
         return self.qd[:6]
 
+    # --- the firmware's port (physics.ports.Physics) ----------------------------------------
+    def actuate_wheel(self, wheel: int, command: WheelActuation) -> None:
+        self._wheel_torque[wheel] = command.torque
+        self._brake[wheel] = command.brake
+
+    def actuate_pump(self, command: PumpActuation) -> None:
+        self._pump = command
+
+    def wheel_speed(self, wheel: int) -> float:
+        return self.qd[wheel]
+
+    def pitch_angles(self) -> tuple[float, float]:
+        return self.pitch
+
+    def imu_reading(self, v_prev: np.ndarray | None, dt: float) -> ImuReading:
+        yaw_rate, force, v = self.imu(v_prev, dt)
+        return ImuReading(yaw_rate, force, v)
+
+    def antenna_position(self) -> tuple[float, float]:
+        (x, y, _), _ = self.base_pose()
+        return x, y
+
     @property
     def pitch(self) -> tuple[float, float]:
         return self.q[6], self.q[7]
@@ -183,7 +200,7 @@ class World:
         where they were.  Active: both servoed, rear = -front, at the pump's rate limit.
         """
         c, h = self.client, self.p.hydraulics
-        mode = self.pump.mode
+        mode = self._pump.mode
         fj, rj = self.pitch_joints
         if mode is not self._last_pump_mode:
             self._lock = (self.q[6], self.q[7])
@@ -204,7 +221,7 @@ class World:
             targets = list(self._lock)
         else:
             step = h.pump_rate_limit * self.dt
-            self._pump_target += max(-step, min(step, self.pump.target - self._pump_target))
+            self._pump_target += max(-step, min(step, self._pump.target - self._pump_target))
             targets = [self._pump_target, -self._pump_target]
         c.setJointMotorControlArray(
             self.robot,
@@ -217,7 +234,7 @@ class World:
         )
 
     def coupling_torque(self) -> float:
-        if self.pump.mode is PumpMode.PASSIVE:
+        if self._pump.mode is PumpMode.PASSIVE:
             return abs(self.client.getConstraintState(self._gear)[0])
         states = self.client.getJointStates(self.robot, self.pitch_joints)
         return (abs(states[0][3]) + abs(states[1][3])) / 2
@@ -241,15 +258,15 @@ class World:
         roll_d = self.p.joints.roll_damping
         torques = []
         for i, j in enumerate(self.wheel_joints):
-            if self.brake[i] != self._braking[i]:
-                force = d.brake_torque if self.brake[i] else 0.0
+            if self._brake[i] != self._braking[i]:
+                force = d.brake_torque if self._brake[i] else 0.0
                 c.setJointMotorControl2(
                     self.robot, j, pybullet.VELOCITY_CONTROL, targetVelocity=0.0, force=force
                 )
-                self._braking[i] = self.brake[i]
+                self._braking[i] = self._brake[i]
             w = self.qd[i]
             loss = d.rolling_resistance * math.tanh(w / 0.05)
-            torques.append(0.0 if self.brake[i] else self.wheel_torque[i] - loss)
+            torques.append(0.0 if self._brake[i] else self._wheel_torque[i] - loss)
         torques += [-roll_d * self.qd[8], -roll_d * self.qd[9]]
         joints = self.wheel_joints + self.roll_joints
         c.setJointMotorControlArray(self.robot, joints, pybullet.TORQUE_CONTROL, forces=torques)
@@ -337,7 +354,7 @@ class World:
             "u": u,
             "wheel_speeds": list(self.wheel_speeds),
             "wheel_torques": [
-                0.0 if b else t for t, b in zip(self.wheel_torque, self.brake, strict=True)
+                0.0 if b else t for t, b in zip(self._wheel_torque, self._brake, strict=True)
             ],
             "pitch_joints": [self.q[6], self.q[7]],
             "coupling_torque": self.coupling_torque(),

@@ -1,6 +1,6 @@
 """The contract type-checks: mypy over the protocol package, the device records' users
-(driver proxies, firmware nodes) and the vocabulary.  A misspelt record field is an error
-here, before any run."""
+(driver proxies, firmware nodes), the vocabulary and the firmware <-> physics port.  A
+misspelt record field is an error here, before any run."""
 
 from __future__ import annotations
 
@@ -17,6 +17,10 @@ CHECKED = [
     "roburoc_driver/vocabulary.py",
     "roburoc_driver/devices/proxies.py",
     "firmware_emulator/nodes",
+    "firmware_emulator/physics/ports.py",
+    "firmware_emulator/physics/world.py",  # World implements the firmware's Physics port
+    "firmware_emulator/context.py",
+    "firmware_emulator/emulator.py",
 ]
 ARGS = ["--follow-imports=silent", "--ignore-missing-imports", "--no-error-summary"]
 
