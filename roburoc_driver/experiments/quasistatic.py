@@ -15,15 +15,14 @@ from roburoc_driver.model.kinetostatics import (
     PlacementError,
     PlanarConfig,
     PlanarGeometry,
-    TractionEllipse,
     default_weight,
     equilibrium,
     force_transmission,
     planar_force_limit,
     step_crossing,
-    traction_ellipse,
 )
 from roburoc_driver.model.params import Params
+from roburoc_driver.model.traction import TractionEllipse, traction_ellipse
 from roburoc_driver.solvers.forces import ForceSolution, optimal_contact_forces
 
 

@@ -14,6 +14,7 @@ from roburoc_driver.experiments.quasistatic import traction_along_step
 from roburoc_driver.model import kinetostatics as ks
 from roburoc_driver.model import kinetostatics_spatial as ksp
 from roburoc_driver.model.params import load_params
+from roburoc_driver.model.traction import traction_ellipse
 from roburoc_driver.solvers.forces import optimal_contact_forces
 
 FD = 1e-6  # central differences: error ~ FD^2, rounding ~ 1e-16 / FD
@@ -303,12 +304,12 @@ def test_flat_ground_equilibrium_balances_the_differential(params, geom):
 
 def test_traction_ellipse_definitions():
     D_f = np.array([[1.0, -0.4], [1.0, 0.1], [1.0, 0.5]])
-    e = ks.traction_ellipse(D_f, np.array([300.0, 300.0, 300.0]))
+    e = traction_ellipse(D_f, np.array([300.0, 300.0, 300.0]))
     assert e.sigma == pytest.approx(math.sqrt(np.linalg.det(D_f.T @ D_f)))
     assert e.sigma == pytest.approx(e.sigma_weighted)  # equal loads: P = I
     np.testing.assert_allclose(e.singular_values, np.linalg.svd(D_f, compute_uv=False))
     P = np.diag([0.0, 1.5, 1.5])  # an unloaded wheel transmits nothing
-    w = ks.traction_ellipse(D_f, np.array([0.0, 400.0, 400.0]))
+    w = traction_ellipse(D_f, np.array([0.0, 400.0, 400.0]))
     M = D_f.T @ P @ P.T @ D_f
     assert w.sigma_weighted == pytest.approx(math.sqrt(np.linalg.det(M)))
     np.testing.assert_allclose(w.weighted_singular_values**2, np.linalg.eigvalsh(M)[::-1])
