@@ -37,15 +37,15 @@ def traction(
     from roburoc_driver.errors import ConfigError
     from roburoc_driver.experiments.quasistatic import traction_along_step
     from roburoc_driver.model.params import load_params
-    from roburoc_driver.model.terrain import parse_scene
+    from roburoc_driver.model.terrain import Step, parse_scene
 
     params = load_params(params_file)
     sc = parse_scene(scene, params.physics.ground_mu)
-    if sc.name != "step":
+    if not isinstance(sc.ground, Step):
         raise ConfigError("analyze traction needs a step scene: --scene step:height=H")
     if not 3 <= rows <= 400:
         raise ConfigError("--rows must be in [3, 400]")
-    height = sc.get("height")
+    height = sc.ground.rise
     result = traction_along_step(params, height, n=rows, mu=sc.mu)
     table = [
         {

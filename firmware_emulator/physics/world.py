@@ -107,7 +107,7 @@ class World:
     def _build_terrain(self) -> list[int]:
         c, s = self.client, self.scene
         ids = []
-        if s.name == "sine-ground":
+        if s.ground.heightfield:  # smooth ground: sampled, boxes are for corners
             res = 0.1  # 30 samples per 3 m wavelength; finer costs time in every contact query
             xs = np.arange(-6.0, 80.0 + res, res)
             ny = 11

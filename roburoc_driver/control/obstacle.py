@@ -92,26 +92,10 @@ def crossing_params(params: Params) -> CrossingParams:
     return p
 
 
-class _SceneProfile:
-    """A scene's height map as a smooth ``Profile`` (steps use ``kinetostatics.Step``)."""
-
-    def __init__(self, scene: Scene) -> None:
-        self.scene = scene
-
-    def height(self, x: float) -> float:
-        return self.scene.height(x)
-
-    def slope(self, x: float) -> float:
-        return self.scene.slope(x)
-
-
 def scene_profile(scene: Scene | None) -> Profile:
-    """The terrain map in the planar model's terms: exact corners for a step."""
-    if scene is None:
-        return Step(0.0)
-    if scene.name == "step":
-        return Step(scene.get("height"), scene.get("x"))
-    return _SceneProfile(scene)
+    """The terrain map in the planar model's terms: the scene's ground (exact corners for a
+    step); flat ground without a scene."""
+    return Step(0.0) if scene is None else scene.ground
 
 
 class _SpeedSchedule:

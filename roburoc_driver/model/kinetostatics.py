@@ -41,6 +41,7 @@ from scipy.optimize import brentq
 
 from roburoc_driver.errors import ConfigError, RoburocError
 from roburoc_driver.model.params import Params
+from roburoc_driver.model.terrain import Step  # the step scene's ground is the planar step
 
 N_COORDS = 8  # x, z, pitch, q_front, q_rear, th_F, th_M, th_R
 
@@ -61,37 +62,6 @@ class Profile(Protocol):
     def height(self, x: float) -> float: ...
 
     def slope(self, x: float) -> float: ...
-
-
-@dataclass(frozen=True)
-class Step:
-    """Flat ground, then a vertical face at ``x0`` rising by ``rise``, then flat again."""
-
-    rise: float
-    x0: float = 0.0
-
-    def height(self, x: float) -> float:
-        return self.rise if x >= self.x0 else 0.0
-
-    def slope(self, x: float) -> float:
-        return 0.0
-
-    def closest_point(self, cx: float, cz: float) -> tuple[float, float]:
-        """Nearest point of ground, face or top.  On a (near) tie the later segment wins: a
-        wheel moving forward is leaving the earlier one (at the foot of the face it then
-        rests on the face, the configuration that must climb)."""
-        x0, h = self.x0, self.rise
-        gx = min(cx, x0)
-        fz = min(max(cz, 0.0), h)
-        tx = max(cx, x0)
-        best, bd = (tx, h), (tx - cx) ** 2 + (h - cz) ** 2
-        tie = 1e-12 * (1.0 + bd)
-        d_face = (x0 - cx) ** 2 + (fz - cz) ** 2
-        if d_face < bd - tie:
-            best, bd = (x0, fz), d_face
-        if (gx - cx) ** 2 + cz * cz < bd - tie:
-            best = (gx, 0.0)
-        return best
 
 
 def closest_point(profile: Profile, cx: float, cz: float) -> tuple[float, float]:

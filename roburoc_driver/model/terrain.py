@@ -8,14 +8,130 @@ Every scene takes ``mu`` and one friction patch ``patch_mu, patch_x, patch_lengt
 
 from __future__ import annotations
 
+import functools
 import math
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 from roburoc_driver.errors import ConfigError
 
-# Keys each scene accepts beyond the friction keys, with their defaults.
+FRICTION_KEYS = {"mu": None, "patch_mu": None, "patch_x": 0.0, "patch_length": 0.0}
+BOX_LENGTH = 50.0  # m: the top of a step or the last stair runs on this far
+
+
+# --- the ground of each scene kind ------------------------------------------------------------
+# One type per kind.  Each is the planar profile of the model (``height(x)``, ``slope(x)``;
+# ``Step`` also gives the exact ``closest_point`` of its corner), the spatial terrain
+# (``gradient``, extruded along y) and what the emulator builds (``boxes``, ``heightfield``).
+
+
+@dataclass(frozen=True)
+class Flat:
+    heightfield: ClassVar[bool] = False
+
+    def height(self, x: float, y: float = 0.0) -> float:
+        return 0.0
+
+    def slope(self, x: float, y: float = 0.0) -> float:
+        return 0.0
+
+    def gradient(self, x: float, y: float) -> tuple[float, float]:
+        return self.slope(x), 0.0
+
+    def boxes(self) -> list[tuple[float, float, float]]:
+        return []
+
+
+@dataclass(frozen=True)
+class Step(Flat):
+    """Flat ground, then a vertical face at ``x0`` rising by ``rise``, then flat again."""
+
+    rise: float
+    x0: float = 0.0
+
+    def height(self, x: float, y: float = 0.0) -> float:
+        return self.rise if x >= self.x0 else 0.0
+
+    def closest_point(self, cx: float, cz: float) -> tuple[float, float]:
+        """Nearest point of ground, face or top.  On a (near) tie the later segment wins: a
+        wheel moving forward is leaving the earlier one (at the foot of the face it then
+        rests on the face, the configuration that must climb)."""
+        x0, h = self.x0, self.rise
+        gx = min(cx, x0)
+        fz = min(max(cz, 0.0), h)
+        tx = max(cx, x0)
+        best, bd = (tx, h), (tx - cx) ** 2 + (h - cz) ** 2
+        tie = 1e-12 * (1.0 + bd)
+        d_face = (x0 - cx) ** 2 + (fz - cz) ** 2
+        if d_face < bd - tie:
+            best, bd = (x0, fz), d_face
+        if (gx - cx) ** 2 + cz * cz < bd - tie:
+            best = (gx, 0.0)
+        return best
+
+    def boxes(self) -> list[tuple[float, float, float]]:
+        return [(self.x0, self.x0 + BOX_LENGTH, self.rise)]
+
+
+@dataclass(frozen=True)
+class Stairs(Flat):
+    rise: float
+    run: float
+    steps: int
+    x0: float
+
+    def height(self, x: float, y: float = 0.0) -> float:
+        k = math.floor((x - self.x0) / self.run) + 1
+        return self.rise * min(max(k, 0), self.steps)
+
+    def boxes(self) -> list[tuple[float, float, float]]:
+        x0, run, rise, n = self.x0, self.run, self.rise, self.steps
+        out = [(x0 + i * run, x0 + (i + 1) * run, rise * (i + 1)) for i in range(n - 1)]
+        out.append((x0 + (n - 1) * run, x0 + BOX_LENGTH, rise * n))
+        return out
+
+
+@dataclass(frozen=True)
+class SineGround(Flat):
+    """Flat up to ``x0``, then ``amplitude * sin(2 pi (x - x0) / wavelength)``."""
+
+    heightfield: ClassVar[bool] = True
+    amplitude: float
+    wavelength: float
+    x0: float
+
+    def height(self, x: float, y: float = 0.0) -> float:
+        if x < self.x0:
+            return 0.0
+        return self.amplitude * math.sin(2 * math.pi * (x - self.x0) / self.wavelength)
+
+    def slope(self, x: float, y: float = 0.0) -> float:
+        if x < self.x0:
+            return 0.0
+        w = self.wavelength
+        return self.amplitude * 2 * math.pi / w * math.cos(2 * math.pi * (x - self.x0) / w)
+
+
+Ground = Flat | Step | Stairs | SineGround
+
+
+def _step(v: Callable[[str], float]) -> Ground:
+    return Step(v("height"), v("x"))
+
+
+def _stairs(v: Callable[[str], float]) -> Ground:
+    return Stairs(v("rise"), v("run"), int(v("steps")), v("x"))
+
+
+def _sine(v: Callable[[str], float]) -> Ground:
+    return SineGround(v("amplitude"), v("wavelength"), v("x"))
+
+
+# Scene kinds: the keys each accepts beyond the friction keys, with their defaults, and how
+# its ground is built from them.
 SCENES: dict[str, dict[str, float]] = {
     "flat": {},
     "step": {"height": 0.15, "x": 2.0},
@@ -23,7 +139,13 @@ SCENES: dict[str, dict[str, float]] = {
     "sine-ground": {"amplitude": 0.05, "wavelength": 3.0, "x": 1.0},
     "friction": {},
 }
-FRICTION_KEYS = {"mu": None, "patch_mu": None, "patch_x": 0.0, "patch_length": 0.0}
+_GROUNDS: dict[str, Callable[[Callable[[str], float]], Ground]] = {
+    "flat": lambda v: Flat(),
+    "step": _step,
+    "stairs": _stairs,
+    "sine-ground": _sine,
+    "friction": lambda v: Flat(),
+}
 
 
 @dataclass(frozen=True)
@@ -38,6 +160,11 @@ class Scene:
     def get(self, key: str) -> float:
         return self.values.get(key, SCENES[self.name][key])
 
+    @functools.cached_property
+    def ground(self) -> Ground:
+        """The scene's ground: its planar profile, spatial terrain and physics bodies."""
+        return _GROUNDS[self.name](self.get)
+
     def spec(self) -> str:
         items = dict(self.values)
         items["mu"] = self.mu
@@ -49,30 +176,11 @@ class Scene:
 
     def height(self, x: float, y: float = 0.0) -> float:
         """Ground height at (x, y), m."""
-        if self.name == "step":
-            return self.get("height") if x >= self.get("x") else 0.0
-        if self.name == "stairs":
-            k = math.floor((x - self.get("x")) / self.get("run")) + 1
-            return self.get("rise") * min(max(k, 0), int(self.get("steps")))
-        if self.name == "sine-ground":
-            x0 = self.get("x")
-            if x < x0:
-                return 0.0
-            return self.get("amplitude") * math.sin(2 * math.pi * (x - x0) / self.get("wavelength"))
-        return 0.0
+        return self.ground.height(x, y)
 
     def slope(self, x: float, y: float = 0.0) -> float:
         """dh/dx, 0 on the flats of steps and stairs (their edges are corners)."""
-        if self.name == "sine-ground" and x >= self.get("x"):
-            w = self.get("wavelength")
-            return (
-                self.get("amplitude")
-                * 2
-                * math.pi
-                / w
-                * math.cos(2 * math.pi * (x - self.get("x")) / w)
-            )
-        return 0.0
+        return self.ground.slope(x, y)
 
     def mu_at(self, x: float, y: float = 0.0) -> float:
         if self.patch_mu is not None and self.patch_x <= x <= self.patch_x + self.patch_length:
@@ -81,19 +189,7 @@ class Scene:
 
     def boxes(self) -> list[tuple[float, float, float]]:
         """Steps and stairs as boxes (x_start, x_end, top height) for the physics engine."""
-        if self.name == "step":
-            return [(self.get("x"), self.get("x") + 50.0, self.get("height"))]
-        if self.name == "stairs":
-            x0, run, rise, n = (
-                self.get("x"),
-                self.get("run"),
-                self.get("rise"),
-                int(self.get("steps")),
-            )
-            out = [(x0 + i * run, x0 + (i + 1) * run, rise * (i + 1)) for i in range(n - 1)]
-            out.append((x0 + (n - 1) * run, x0 + 50.0, rise * n))
-            return out
-        return []
+        return self.ground.boxes()
 
 
 def _number(key: str, text: object) -> float:
