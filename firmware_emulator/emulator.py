@@ -39,6 +39,7 @@ from roburoc_driver.model.terrain import Scene
 from roburoc_driver.protocol.clock import Clock
 from roburoc_driver.protocol.nmt import COB_HEARTBEAT, COB_SYNC, NODE_ID_MASK
 from roburoc_driver.protocol.nodes import NODES, resolve_node
+from roburoc_driver.spec import parse_spec
 
 log = logging.getLogger(__name__)
 
@@ -53,17 +54,16 @@ class Fault:
 
 
 def parse_fault(text: str) -> Fault:
-    kind, _, rest = text.partition(":")
-    if kind != "silence":
+    spec = parse_spec(text, "--fault")
+    if spec.name != "silence":
         raise ConfigError(f"bad --fault {text!r}: only silence:node=ID,at=SECONDS is known")
-    items = dict(part.partition("=")[::2] for part in rest.split(",") if part)
-    if "node" not in items:
+    if "node" not in spec.items:
         raise ConfigError(f"bad --fault {text!r}: needs node=ID")
     try:
-        at = float(items.get("at", "0"))
+        at = float(spec.items.get("at", "0"))
     except ValueError:
         raise ConfigError(f"bad --fault {text!r}: at must be seconds") from None
-    return Fault(kind, resolve_node(items["node"]).node_id, at)
+    return Fault(spec.name, resolve_node(spec.items["node"]).node_id, at)
 
 
 class _Network(canopen.Network):

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import ClassVar
 
 from roburoc_driver.errors import ConfigError
+from roburoc_driver.spec import parse_spec
 
 FRICTION_KEYS = {"mu": None, "patch_mu": None, "patch_x": 0.0, "patch_length": 0.0}
 BOX_LENGTH = 50.0  # m: the top of a step or the last stair runs on this far
@@ -259,11 +260,5 @@ def parse_scene(text: str, default_mu: float = 0.8) -> Scene:
         if not isinstance(name, str):
             raise ConfigError(f'scene file {path}: needs scene = "NAME"')
         return scene_from_mapping(name, data, default_mu)
-    name, _, rest = text.partition(":")
-    items: dict[str, object] = {}
-    for part in filter(None, rest.split(",")):
-        key, eq, value = part.partition("=")
-        if not eq:
-            raise ConfigError(f"bad scene {text!r}: expected key=value, got {part!r}")
-        items[key.strip()] = value.strip()
-    return scene_from_mapping(name.strip(), items, default_mu)
+    spec = parse_spec(text, "scene")
+    return scene_from_mapping(spec.name, dict(spec.items), default_mu)

@@ -15,6 +15,7 @@ from pathlib import Path as FsPath
 import numpy as np
 
 from roburoc_driver.errors import ConfigError
+from roburoc_driver.spec import parse_spec
 
 PATH_KINDS = {
     "line": {"length": 5.0},
@@ -97,28 +98,24 @@ def _from_xy(spec: str, pts: np.ndarray) -> Path:
     return Path(spec, xy, su, heading, curvature)
 
 
-def _params(kind: str, rest: str, spec: str) -> dict[str, float]:
+def _params(kind: str, spec: str) -> dict[str, float]:
+    takes = ", ".join(f"{k}=" for k in PATH_KINDS[kind])
+    try:
+        parsed = parse_spec(spec, "path")
+    except ConfigError:
+        raise ConfigError(f"bad path {spec!r}: {kind} takes {takes}") from None
     values = dict(PATH_KINDS[kind])
-    for part in filter(None, rest.split(",")):
-        key, eq, raw = part.partition("=")
-        key = key.strip()
-        if not eq or key not in values:
-            raise ConfigError(
-                f"bad path {spec!r}: {kind} takes {', '.join(f'{k}=' for k in PATH_KINDS[kind])}"
-            )
-        try:
-            values[key] = float(raw)
-        except ValueError:
-            raise ConfigError(f"bad path {spec!r}: {key} must be a number") from None
-        if not math.isfinite(values[key]):
-            raise ConfigError(f"bad path {spec!r}: {key} must be finite")
+    for key in parsed.items:
+        if key not in values:
+            raise ConfigError(f"bad path {spec!r}: {kind} takes {takes}")
+        values[key] = parsed.number(key, "path")
     return values
 
 
 def parse_path(spec: str) -> Path:
-    kind, _, rest = spec.partition(":")
+    kind = spec.partition(":")[0]
     if kind in PATH_KINDS:
-        v = _params(kind, rest, spec)
+        v = _params(kind, spec)
         if kind == "line":
             if not 0.1 <= v["length"] <= 1000:
                 raise ConfigError(f"bad path {spec!r}: length must be in [0.1, 1000] m")

@@ -19,6 +19,7 @@ PACKAGES = ("roburoc_driver", "firmware_emulator", "cli")
 # Longest matching prefix wins.
 RANK = {
     "roburoc_driver.errors": 0,
+    "roburoc_driver.spec": 0,
     "roburoc_driver.protocol": 1,
     "roburoc_driver.bus": 1,
     "roburoc_driver.logs": 1,
@@ -43,6 +44,7 @@ RANK = {
 EMULATOR_MAY_IMPORT = (
     "firmware_emulator",
     "roburoc_driver.errors",
+    "roburoc_driver.spec",
     "roburoc_driver.protocol",
     "roburoc_driver.bus",
     "roburoc_driver.logs.mcap_log",
