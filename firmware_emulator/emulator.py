@@ -32,8 +32,7 @@ from firmware_emulator.nodes.sensors import (
 from firmware_emulator.physics.world import World
 from roburoc_driver.bus import BusSpec, open_bus
 from roburoc_driver.errors import BusError, ConfigError
-from roburoc_driver.logs.mcap_log import McapLog
-from roburoc_driver.logs.schemas import EMULATOR_EVENT_SCHEMA, TRUTH_SCHEMA
+from roburoc_driver.logs.truth import EmulatorEvent, TruthLog
 from roburoc_driver.model.params import Params
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.protocol.clock import Clock
@@ -93,10 +92,7 @@ class Emulator:
         self.clock = Clock(clock)
         self.faults = list(faults)
         self.ctx = EmulatorContext(params, clock)
-        self.log = McapLog(log_path, profile="roburoc-emulator") if log_path else None
-        if self.log:
-            self.log.channel("/truth/state", "roburoc.TruthState", TRUTH_SCHEMA)
-            self.log.channel("/truth/events", "roburoc.EmulatorEvent", EMULATOR_EVENT_SCHEMA)
+        self.log = TruthLog(log_path) if log_path else None
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._server: Any = None
@@ -226,7 +222,7 @@ class Emulator:
         world.step()
         if self.log and world.steps % self.params.physics.truth_decimation == 0:
             t_ns = time.time_ns() if self.clock is Clock.REALTIME else int(round(world.t * 1e9))
-            self.log.write("/truth/state", world.truth(), t_ns)
+            self.log.state(world.truth(), t_ns)
 
     def _physics(self) -> None:
         world = self.world
@@ -252,7 +248,7 @@ class Emulator:
         if self.log:
             realtime = self.clock is Clock.REALTIME
             t_ns = time.time_ns() if realtime else int(round(self.ctx.now() * 1e9))
-            self.log.write("/truth/events", {"t": self.ctx.now(), "kind": kind, "text": text}, t_ns)
+            self.log.event(EmulatorEvent(self.ctx.now(), kind, text), t_ns)
 
     def wait(self, timeout: float | None = None) -> bool:
         """Block until stopped (or ``timeout``); True if stopped."""

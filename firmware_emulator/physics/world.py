@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import os
 import tempfile
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -24,15 +23,10 @@ with quiet_fds():  # pybullet prints its build time to stdout on import
 import contextlib
 
 from firmware_emulator.physics.robot import WHEEL_LINKS, robot_urdf
+from roburoc_driver.logs.truth import Contact, TruthState
 from roburoc_driver.model.params import Geometry, Params
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.protocol.modes import PumpMode
-
-
-@dataclass
-class Contact:
-    normal_N: float
-    tangential_N: float
 
 
 def _quiet_client() -> BulletClient:
@@ -339,30 +333,28 @@ class World:
             out.append(Contact(n, float(np.linalg.norm(ft))))
         return out
 
-    def truth(self) -> dict:
+    def truth(self) -> TruthState:
         (x, y, z), (roll, pitch, yaw) = self.base_pose()
         (vx, vy, _), _ = self.client.getBaseVelocity(self.robot)
         u = vx * math.cos(yaw) + vy * math.sin(yaw)
-        return {
-            "t": self.t,
-            "x": x,
-            "y": y,
-            "z": z,
-            "roll": roll,
-            "pitch": pitch,
-            "yaw": yaw,
-            "u": u,
-            "wheel_speeds": list(self.wheel_speeds),
-            "wheel_torques": [
+        return TruthState(
+            t=self.t,
+            x=x,
+            y=y,
+            z=z,
+            roll=roll,
+            pitch=pitch,
+            yaw=yaw,
+            u=u,
+            wheel_speeds=tuple(self.wheel_speeds),
+            wheel_torques=tuple(
                 0.0 if b else t for t, b in zip(self._wheel_torque, self._brake, strict=True)
-            ],
-            "pitch_joints": [self.q[6], self.q[7]],
-            "coupling_torque": self.coupling_torque(),
-            "roll_joints": [self.q[8], self.q[9]],
-            "contacts": [
-                {"normal_N": c.normal_N, "tangential_N": c.tangential_N} for c in self.contacts()
-            ],
-        }
+            ),
+            pitch_joints=(self.q[6], self.q[7]),
+            coupling_torque=self.coupling_torque(),
+            roll_joints=(self.q[8], self.q[9]),
+            contacts=tuple(self.contacts()),
+        )
 
     def close(self) -> None:
         with contextlib.suppress(pybullet.error):

@@ -1,54 +1,16 @@
-"""Ground-truth metrics from the emulator's MCAP (never from the bus)."""
+"""Ground-truth metrics from the emulator's MCAP (never from the bus); the record and its
+reader are in ``logs/truth.py``."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from pathlib import Path as FsPath
 
 import numpy as np
 
-from roburoc_driver.logs.mcap_log import LogReadResult, read_messages
+from roburoc_driver.logs.truth import Truth, load_truth
 from roburoc_driver.planning.paths import Path
 
-
-@dataclass(frozen=True)
-class Truth:
-    t: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
-    yaw: np.ndarray
-    u: np.ndarray
-    wheel_speeds: np.ndarray  # (n, 6)
-    wheel_torques: np.ndarray  # (n, 6) applied motor torque, N m
-    log_time_ns: np.ndarray
-    normal: np.ndarray  # (n, 6)
-    tangential: np.ndarray  # (n, 6)
-    truncated: bool
-
-
-def load_truth(path: str | FsPath) -> Truth:
-    res = LogReadResult()
-    rows = [(lt, m) for _, lt, m in read_messages(path, {"/truth/state"}, res)]
-
-    def col(key: str) -> np.ndarray:
-        return np.array([m[key] for _, m in rows], dtype=float)
-
-    return Truth(
-        t=col("t"),
-        x=col("x"),
-        y=col("y"),
-        yaw=col("yaw"),
-        u=col("u"),
-        wheel_speeds=np.array([m["wheel_speeds"] for _, m in rows], dtype=float).reshape(-1, 6),
-        wheel_torques=np.array([m["wheel_torques"] for _, m in rows], dtype=float).reshape(-1, 6),
-        log_time_ns=np.array([lt for lt, _ in rows], dtype=np.int64),
-        normal=np.array([[c["normal_N"] for c in m["contacts"]] for _, m in rows]).reshape(-1, 6),
-        tangential=np.array([[c["tangential_N"] for c in m["contacts"]] for _, m in rows]).reshape(
-            -1, 6
-        ),
-        truncated=res.truncated,
-    )
+__all__ = ["Truth", "load_truth", "tracking_metrics"]
 
 
 def tracking_metrics(truth: Truth, path: Path) -> dict[str, float]:

@@ -1,11 +1,12 @@
-"""JSON Schemas of every MCAP channel (documented topic by topic in docs/topics.md)."""
+"""JSON Schemas of the driver's MCAP channels (documented topic by topic in docs/topics.md);
+the emulator's ground-truth records stand with their writer and reader in ``logs/truth.py``."""
 
 from __future__ import annotations
 
 from typing import Any
 
 
-def _obj(props: dict[str, Any], required: list[str] | None = None) -> dict[str, Any]:
+def obj(props: dict[str, Any], required: list[str] | None = None) -> dict[str, Any]:
     return {"type": "object", "properties": props, "required": required or list(props)}
 
 
@@ -16,52 +17,30 @@ STR = {"type": "string"}
 BOOL = {"type": "boolean"}
 
 
-def _nums(n: int) -> dict[str, Any]:
+def nums(n: int) -> dict[str, Any]:
     return {"type": "array", "items": NUM, "minItems": n, "maxItems": n}
 
 
-CONTACT = _obj({"normal_N": NUM, "tangential_N": NUM})
-
-TRUTH_SCHEMA = _obj(
-    {
-        "t": NUM,
-        "x": NUM,
-        "y": NUM,
-        "z": NUM,
-        "roll": NUM,
-        "pitch": NUM,
-        "yaw": NUM,
-        "u": NUM,
-        "wheel_speeds": _nums(6),
-        "wheel_torques": _nums(6),
-        "pitch_joints": _nums(2),
-        "roll_joints": _nums(2),
-        "coupling_torque": NUM,
-        "contacts": {"type": "array", "items": CONTACT, "minItems": 6, "maxItems": 6},
-    }
-)
-EMULATOR_EVENT_SCHEMA = _obj({"t": NUM, "kind": STR, "text": STR})
-
-FRAME_SCHEMA = _obj({"t": NUM, "dir": {"enum": ["rx", "tx"]}, "id": INT, "dlc": INT, "data": STR})
-DEVICES_SCHEMA = _obj(
+FRAME_SCHEMA = obj({"t": NUM, "dir": {"enum": ["rx", "tx"]}, "id": INT, "dlc": INT, "data": STR})
+DEVICES_SCHEMA = obj(
     {
         "t": NUM,
         "drives": {
             "type": "array",
-            "items": _obj({"node": INT, "state": STR, "torque": NUM, "velocity": NUM}),
+            "items": obj({"node": INT, "state": STR, "torque": NUM, "velocity": NUM}),
         },
-        "pump": _obj({"front_pitch": NUM, "rear_pitch": NUM, "pressure_bar": NUM, "mode": INT}),
-        "inclinometers": {"type": "array", "items": _obj({"node": INT, "roll": NUM, "pitch": NUM})},
+        "pump": obj({"front_pitch": NUM, "rear_pitch": NUM, "pressure_bar": NUM, "mode": INT}),
+        "inclinometers": {"type": "array", "items": obj({"node": INT, "roll": NUM, "pitch": NUM})},
         "ultrasonic": {
             "type": "array",
-            "items": _obj({"node": INT, "range": NUM_OR_NULL, "echo": BOOL}),
+            "items": obj({"node": INT, "range": NUM_OR_NULL, "echo": BOOL}),
         },
-        "bumpers": {"type": "array", "items": _obj({"node": INT, "pressed": BOOL})},
-        "imu": _obj({"yaw_rate": NUM, "accel": _nums(3)}),
+        "bumpers": {"type": "array", "items": obj({"node": INT, "pressed": BOOL})},
+        "imu": obj({"yaw_rate": NUM, "accel": nums(3)}),
         "gnss": {"type": ["object", "null"]},
     }
 )
-ESTIMATE_SCHEMA = _obj(
+ESTIMATE_SCHEMA = obj(
     {
         "t": NUM,
         "x": NUM,
@@ -69,16 +48,16 @@ ESTIMATE_SCHEMA = _obj(
         "yaw": NUM,
         "u": NUM,
         "yaw_rate": NUM,
-        "roll": _nums(3),
-        "pitch": _nums(3),
-        "wheel_speeds": _nums(6),
-        "wheel_torques": _nums(6),
-        "joint_pitch": _nums(2),
+        "roll": nums(3),
+        "pitch": nums(3),
+        "wheel_speeds": nums(6),
+        "wheel_torques": nums(6),
+        "joint_pitch": nums(2),
         "ranges": {"type": "array", "items": NUM_OR_NULL, "minItems": 2, "maxItems": 2},
         "bumpers": {"type": "array", "items": BOOL},
     }
 )
-FILTER_SCHEMA = _obj(
+FILTER_SCHEMA = obj(
     {
         "t": NUM,
         "std_x": NUM,
@@ -89,7 +68,7 @@ FILTER_SCHEMA = _obj(
         "rejected": INT,
     }
 )
-REFERENCE_SCHEMA = _obj(
+REFERENCE_SCHEMA = obj(
     {
         "t": NUM,
         "s": NUM,
@@ -102,17 +81,17 @@ REFERENCE_SCHEMA = _obj(
         "done": BOOL,
     }
 )
-COMMAND_SCHEMA = _obj(
+COMMAND_SCHEMA = obj(
     {
         "t": NUM,
         "mode": STR,
-        "wheels": _nums(6),
+        "wheels": nums(6),
         "pump_mode": STR,
         "pump_target": NUM,
         "info": {"type": "object", "additionalProperties": NUM},
     }
 )
-TIMING_SCHEMA = _obj(
+TIMING_SCHEMA = obj(
     {
         "tick": INT,
         "t": NUM,
@@ -123,16 +102,16 @@ TIMING_SCHEMA = _obj(
         "missing": {"type": "array", "items": INT},
     }
 )
-EVENT_SCHEMA = _obj({"t": NUM, "kind": STR, "node": {"type": ["string", "null"]}, "text": STR})
+EVENT_SCHEMA = obj({"t": NUM, "kind": STR, "node": {"type": ["string", "null"]}, "text": STR})
 
-_VEC3 = _obj({"x": NUM, "y": NUM, "z": NUM})
-_QUAT = _obj({"x": NUM, "y": NUM, "z": NUM, "w": NUM})
-_TIME = _obj({"sec": INT, "nsec": INT})
+_VEC3 = obj({"x": NUM, "y": NUM, "z": NUM})
+_QUAT = obj({"x": NUM, "y": NUM, "z": NUM, "w": NUM})
+_TIME = obj({"sec": INT, "nsec": INT})
 # Foxglove well-known schemas (JSON encoding), so the run opens in Foxglove's 3D panel.
-FOXGLOVE_POSE_IN_FRAME = _obj(
-    {"timestamp": _TIME, "frame_id": STR, "pose": _obj({"position": _VEC3, "orientation": _QUAT})}
+FOXGLOVE_POSE_IN_FRAME = obj(
+    {"timestamp": _TIME, "frame_id": STR, "pose": obj({"position": _VEC3, "orientation": _QUAT})}
 )
-FOXGLOVE_FRAME_TRANSFORM = _obj(
+FOXGLOVE_FRAME_TRANSFORM = obj(
     {
         "timestamp": _TIME,
         "parent_frame_id": STR,

@@ -49,6 +49,7 @@ EMULATOR_MAY_IMPORT = (
     "roburoc_driver.bus",
     "roburoc_driver.logs.mcap_log",
     "roburoc_driver.logs.schemas",
+    "roburoc_driver.logs.truth",
     "roburoc_driver.model",
 )
 # Transitional, one entry: tests/unit/test_forces.py (owned by the contact-force solver

@@ -1,0 +1,53 @@
+"""The ground-truth record: what the writer writes, the schema allows and the reader reads."""
+
+from __future__ import annotations
+
+import pytest
+
+from roburoc_driver.logs.truth import (
+    TRUTH_SCHEMA,
+    Contact,
+    EmulatorEvent,
+    TruthLog,
+    TruthState,
+    load_truth,
+)
+
+
+def state(t: float) -> TruthState:
+    return TruthState(
+        t=t,
+        x=2 * t,
+        y=0.1,
+        z=0.23,
+        roll=0.0,
+        pitch=0.01,
+        yaw=0.2,
+        u=1.0,
+        wheel_speeds=(4.0,) * 6,
+        wheel_torques=(1.5,) * 6,
+        pitch_joints=(0.1, -0.1),
+        coupling_torque=3.0,
+        roll_joints=(0.0, 0.0),
+        contacts=tuple(Contact(200.0 + i, 10.0) for i in range(6)),
+    )
+
+
+def test_every_field_is_in_the_schema_and_required():
+    keys = set(state(0.0).to_json())
+    assert keys == set(TRUTH_SCHEMA["properties"]) == set(TRUTH_SCHEMA["required"])
+
+
+def test_written_truth_reads_back(tmp_path):
+    path = tmp_path / "emulator.mcap"
+    log = TruthLog(path)
+    for k in range(5):
+        log.state(state(k * 0.004), k * 4_000_000)
+    log.event(EmulatorEvent(0.02, "stop", "5 SYNCs"), 20_000_000)
+    log.close()
+    truth = load_truth(path)
+    assert not truth.truncated
+    assert truth.t.tolist() == pytest.approx([0.0, 0.004, 0.008, 0.012, 0.016])
+    assert truth.x[-1] == pytest.approx(0.032)
+    assert truth.normal.shape == (5, 6) and truth.normal[0, 5] == 205.0
+    assert truth.log_time_ns.tolist() == [0, 4_000_000, 8_000_000, 12_000_000, 16_000_000]
