@@ -73,7 +73,7 @@ def initial_state(
 ) -> np.ndarray:
     """A state at rest, or rolling straight without slip at ``u`` (needs the radius)."""
     if u != 0.0 and wheel_radius is None:
-        raise ValueError("a rolling initial state needs wheel_radius")
+        raise ConfigError("a rolling initial state needs wheel_radius")
     s = np.zeros(STATE_SIZE)
     s[X], s[Y], s[YAW], s[U] = x, y, yaw, u
     s[W] = u / wheel_radius if wheel_radius else 0.0

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from roburoc_driver.errors import ProtocolError
 from roburoc_driver.protocol.nodes import NODES
 from roburoc_driver.protocol.pdo import pdo_layouts
 from roburoc_driver.protocol.schedule import SYNCHRONOUS, SyncSchedule
@@ -18,7 +19,7 @@ def frame_bits_worst(dlc: int) -> int:
     notes (shared/DESIGN.md).
     """
     if not 0 <= dlc <= 8:
-        raise ValueError(f"classical CAN carries 0-8 bytes, not {dlc}")
+        raise ProtocolError(f"classical CAN carries 0-8 bytes, not {dlc}")
     return 47 + 8 * dlc + (34 + 8 * dlc - 1) // 4
 
 

@@ -125,7 +125,7 @@ def test_statusword_round_trips(state):
 def test_worst_case_frame_bits():
     assert frame_bits_worst(8) == 135  # shared/DESIGN.md: ~7,400 such frames per second at 1 Mbit/s
     assert frame_bits_worst(0) == 55
-    with pytest.raises(ValueError):
+    with pytest.raises(ProtocolError):
         frame_bits_worst(9)
 
 
