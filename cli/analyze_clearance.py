@@ -11,29 +11,6 @@ import click
 from cli.common import handle_errors, params_option, parse_list, print_json
 from roburoc_driver.control.registry import controller_names
 
-H_MAX_OVER_R = 1.4  # upper end of the bisection, in wheel radii
-
-
-def _bisect_worker(
-    params_file: str | None, mu: float, controller: str, steps: int, base: str
-) -> dict:
-    """One controller's bisection at one mu: sequential lockstep runs in this worker."""
-    from cli.analyze_step import run_crossing
-    from roburoc_driver.experiments.crossing import bisect_clearance
-    from roburoc_driver.model.params import load_params
-
-    r = load_params(params_file).geometry.wheel_radius
-    runs: list[dict] = []
-
-    def crosses(h_over_r: float) -> bool:
-        d = FsPath(base) / f"{controller}-mu{mu:g}-h{h_over_r:.4f}"
-        row = run_crossing(params_file, h_over_r * r, mu, controller, str(d))
-        runs.append(row)
-        return bool(row["crossed"])
-
-    best, trials = bisect_clearance(crosses, 0.0, H_MAX_OVER_R, steps)
-    return {"mu": mu, "controller": controller, "h_over_r": best, "trials": trials, "runs": runs}
-
 
 @click.command("clearance")
 @click.option("--mu", "mus", required=True, metavar="LIST", help="Frictions: 0.4,0.6 or 0.4:1:0.2.")
@@ -77,12 +54,13 @@ def clearance(
     if n_jobs < 1:
         raise ConfigError("--jobs must be >= 1")
     from roburoc_driver.experiments.simrun import make_run_dir
+    from roburoc_driver.experiments.step_runs import bisect_worker
 
     base = make_run_dir(out, "clearance-")
     results: dict[tuple[float, str], dict] = {}
     with ProcessPoolExecutor(max_workers=n_jobs) as pool:
         futures = [
-            pool.submit(_bisect_worker, params_file, m, c, steps, str(base))
+            pool.submit(bisect_worker, params_file, m, c, steps, str(base))
             for m in mu_list
             for c in controller_names(crossing=True)
         ]

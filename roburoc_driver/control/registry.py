@@ -8,12 +8,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from roburoc_driver.errors import ConfigError
-from roburoc_driver.model.params import Params
-from roburoc_driver.model.terrain import Scene
-from roburoc_driver.planning.paths import Path
-from roburoc_driver.vocabulary import Controller
+
+if TYPE_CHECKING:  # annotations only: the CLI reads names and help without loading numpy
+    from roburoc_driver.model.params import Params
+    from roburoc_driver.model.terrain import Scene
+    from roburoc_driver.planning.paths import Path
+    from roburoc_driver.vocabulary import Controller
 
 
 def _kinematic(params: Params, path: Path, scene: Scene | None) -> Controller:

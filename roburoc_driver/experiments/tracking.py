@@ -1,0 +1,45 @@
+"""Path-tracking experiments: each controller at each speed in lockstep, judged by ground
+truth (``analyze tracking``)."""
+
+from __future__ import annotations
+
+from pathlib import Path as FsPath
+
+from roburoc_driver.experiments.simrun import SimSetup, choose_bus, simulate
+from roburoc_driver.loop import RunConfig
+from roburoc_driver.model.params import load_params
+from roburoc_driver.model.terrain import parse_scene
+from roburoc_driver.planning.paths import parse_path
+
+
+def tracking_run(
+    params_file: str | None,
+    scene: str,
+    path_spec: str,
+    controller: str,
+    speed: float,
+    run_dir: str,
+    bus: str | None = None,
+) -> dict:
+    """One lockstep run in a worker process (its own emulator child)."""
+    params = load_params(params_file)
+    path = parse_path(path_spec)
+    duration = 3.0 * path.length / speed + 10.0
+    terrain = parse_scene(scene, params.physics.ground_mu)
+    cfg = RunConfig(path, controller, speed, duration, params.loop.rate_hz, "lockstep", terrain)
+    d = FsPath(run_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    setup = SimSetup(params, params_file, scene, cfg, choose_bus(bus), d)
+    result, s = simulate(setup, progress=lambda m: None)
+    completed = bool(result.completed and not result.safe_stops and s["goal_distance_m"] < 0.5)
+    return {
+        "controller": controller,
+        "speed": speed,
+        "lateral_error_rms_m": s["lateral_error_rms_m"],
+        "lateral_error_max_m": s["lateral_error_max_m"],
+        "heading_error_rms_rad": s["heading_error_rms_rad"],
+        "torque_total_variation": s["torque_total_variation"],
+        "completed": completed,
+        "safe_stops": s["safe_stop_reasons"],
+        "run_dir": str(d),
+    }
