@@ -73,34 +73,6 @@ class Snapshot:
     imu_accel: tuple[float, float, float] = (0.0, 0.0, 0.0)  # specific force, body frame
     gnss: tuple[float, float] | None = None  # a fix that arrived since the previous snapshot
 
-    def to_json(self, t: float) -> dict:
-        return {
-            "t": t,
-            "drives": [
-                {"node": d.node, "state": d.state.value, "torque": d.torque, "velocity": d.velocity}
-                for d in self.drives
-            ],
-            "pump": {
-                "front_pitch": self.pump_pitch[0],
-                "rear_pitch": self.pump_pitch[1],
-                "pressure_bar": self.pump_pressure,
-                "mode": self.pump_mode,
-            },
-            "inclinometers": [
-                {"node": n, "roll": r, "pitch": p}
-                for n, (r, p) in zip(INCLINOMETER_IDS, self.inclinometers, strict=True)
-            ],
-            "ultrasonic": [
-                {"node": n, "range": r if e else None, "echo": e}
-                for n, r, e in zip(ULTRASONIC_IDS, self.ranges, self.echoes, strict=True)
-            ],
-            "bumpers": [
-                {"node": n, "pressed": p} for n, p in zip(BUMPER_IDS, self.bumpers, strict=True)
-            ],
-            "imu": {"yaw_rate": self.imu_yaw_rate, "accel": list(self.imu_accel)},
-            "gnss": None if self.gnss is None else {"east": self.gnss[0], "north": self.gnss[1]},
-        }
-
 
 class Devices:
     """All proxies; ``on_frame`` is called from the bus thread, the rest from the loop."""

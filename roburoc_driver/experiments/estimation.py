@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 
 from roburoc_driver.experiments.truth import Truth
-from roburoc_driver.logs.mcap_log import read_messages
+from roburoc_driver.logs.driver_log import read_estimates
 
 
 def estimation_error(driver_log: str | Path, truth: Truth) -> dict[str, float]:
     """Position and heading error of ``/driver/estimate`` against truth at the same loop
     time (lockstep: truth ``t`` is simulated time, the same clock as the estimate's)."""
-    est = [m for _, _, m in read_messages(driver_log, {"/driver/estimate"})]
+    est = read_estimates(driver_log)
     if not est or len(truth.t) == 0:
         return {
             "position_error_rms_m": math.nan,
