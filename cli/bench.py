@@ -42,44 +42,17 @@ def loop(
 ) -> None:
     """Lateness p50/p99/max and overruns of the realtime loop at 100 Hz and 500 Hz, and the
     lockstep real-time factor at 100 Hz, each against a fresh emulator process."""
+    from roburoc_driver.bench.loop import run_loop_bench
     from roburoc_driver.errors import ConfigError
-    from roburoc_driver.experiments.simrun import SimSetup, choose_bus, simulate
-    from roburoc_driver.loop import RunConfig
     from roburoc_driver.model.params import load_params
-    from roburoc_driver.planning.paths import parse_path
 
     if not 1.0 <= seconds <= 600:
         raise ConfigError("--seconds must be in [1, 600]")
     params = load_params(params_file)
     base = FsPath(out) if out else FsPath(tempfile.mkdtemp(prefix="roburoc-bench-"))
-    path = parse_path("line:length=1000")
-    rows = []
+    say = (lambda m: None) if as_json else (lambda m: click.echo(m, err=True))
     try:
-        for clock, rate in (("realtime", 100.0), ("realtime", 500.0), ("lockstep", 100.0)):
-            d = base / f"{clock}-{rate:g}hz"
-            d.mkdir(parents=True, exist_ok=True)
-            cfg = RunConfig(path, "kinematic", 0.5, seconds, rate, clock)
-            setup = SimSetup(params, params_file, "flat", cfg, choose_bus(bus), d)
-            if not as_json:
-                click.echo(f"running {clock} at {rate:g} Hz for {seconds:g} s ...", err=True)
-            _, s = simulate(setup, progress=lambda m: None)
-            rows.append(
-                {
-                    k: s[k]
-                    for k in (
-                        "ticks",
-                        "lateness_p50_ms",
-                        "lateness_p99_ms",
-                        "lateness_max_ms",
-                        "overruns",
-                        "skipped_deadlines",
-                        "bus_load_percent",
-                        "real_time_factor",
-                        "missing_tpdo_ticks",
-                    )
-                }
-                | {"clock": clock, "rate_hz": rate}
-            )
+        rows = run_loop_bench(params, params_file, seconds, base, bus, say)
     finally:
         if not out:
             shutil.rmtree(base, ignore_errors=True)
