@@ -8,71 +8,14 @@ from pathlib import Path as FsPath
 
 import click
 
-from cli.common import handle_errors, params_option, print_json
+from cli.common import handle_errors, params_option, parse_list, print_json
 
 
 @click.group()
 def analyze() -> None:
-    """Experiments: `tracking` (controllers against speeds), `traction` (ellipses over a
-    step)."""
-
-
-def parse_list(text: str, what: str) -> list[float]:
-    """``0.3,0.5,0.8`` or ``START:STOP:STEP`` (inclusive)."""
-    from roburoc_driver.errors import ConfigError
-
-    try:
-        if ":" in text:
-            a, b, c = (float(x) for x in text.split(":"))
-            if c <= 0 or b < a:
-                raise ValueError
-            n = int(round((b - a) / c)) + 1
-            return [round(a + i * c, 10) for i in range(n)]
-        values = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise ConfigError(f"bad {what} {text!r}: expected A,B,C or START:STOP:STEP") from None
-    if not values:
-        raise ConfigError(f"bad {what} {text!r}: empty")
-    return values
-
-
-def _tracking_run(
-    params_file: str | None,
-    scene: str,
-    path_spec: str,
-    controller: str,
-    speed: float,
-    run_dir: str,
-    bus: str | None = None,
-) -> dict:
-    """One lockstep run in a worker process (its own emulator child)."""
-    from cli.simrun import SimSetup, choose_bus, simulate
-    from roburoc_driver.loop import RunConfig
-    from roburoc_driver.model.params import load_params
-    from roburoc_driver.model.terrain import parse_scene
-    from roburoc_driver.planning.paths import parse_path
-
-    params = load_params(params_file)
-    path = parse_path(path_spec)
-    duration = 3.0 * path.length / speed + 10.0
-    terrain = parse_scene(scene, params.physics.ground_mu)
-    cfg = RunConfig(path, controller, speed, duration, params.loop.rate_hz, "lockstep", terrain)
-    d = FsPath(run_dir)
-    d.mkdir(parents=True, exist_ok=True)
-    setup = SimSetup(params, params_file, scene, cfg, choose_bus(bus), d)
-    result, s = simulate(setup, progress=lambda m: None)
-    completed = bool(result.completed and not result.safe_stops and s["goal_distance_m"] < 0.5)
-    return {
-        "controller": controller,
-        "speed": speed,
-        "lateral_error_rms_m": s["lateral_error_rms_m"],
-        "lateral_error_max_m": s["lateral_error_max_m"],
-        "heading_error_rms_rad": s["heading_error_rms_rad"],
-        "torque_total_variation": s["torque_total_variation"],
-        "completed": completed,
-        "safe_stops": s["safe_stop_reasons"],
-        "run_dir": str(d),
-    }
+    """Experiments judged by ground truth or the quasi-static model: `tracking` (controllers
+    x speeds), `traction` (ellipses and sigma over a step), `step` (one crossing) and
+    `clearance` (largest step against mu)."""
 
 
 @analyze.command("tracking")
@@ -85,7 +28,7 @@ def _tracking_run(
     "--controllers",
     default="sliding-mode,kinematic",
     show_default=True,
-    help="Comma-separated controllers.",
+    help="Comma-separated controllers (see `roburoc sim --help`).",
 )
 @params_option
 @click.option("--jobs", type=int, default=None, help="Parallel runs (default: CPU cores).")
@@ -118,9 +61,10 @@ def tracking(
     """Each controller at each speed in lockstep on the same scene and path; lateral and
     heading error, torque total variation (chattering) and completion from ground truth; a
     PNG overlays the true paths."""
-    from cli.simrun import make_run_dir
-    from roburoc_driver.control.registry import controller_names
+    from roburoc_driver.control.registry import check_controller
     from roburoc_driver.errors import ConfigError
+    from roburoc_driver.experiments.simrun import make_run_dir
+    from roburoc_driver.experiments.tracking import tracking_run
     from roburoc_driver.model.params import load_params
     from roburoc_driver.model.terrain import parse_scene
     from roburoc_driver.planning.paths import parse_path
@@ -134,13 +78,10 @@ def tracking(
         raise ConfigError(f"--speed values must be in (0, {vmax:.2f}] m/s")
     names = [c.strip() for c in controllers.split(",") if c.strip()]
     for c in names:
-        if c not in controller_names():
-            raise ConfigError(
-                f"unknown controller {c!r}: choose from {', '.join(controller_names())}"
-            )
+        check_controller(c)
     n_jobs = jobs or os.cpu_count() or 1
     if bus:
-        from cli.simrun import choose_bus
+        from roburoc_driver.experiments.simrun import choose_bus
 
         choose_bus(bus)  # validated now, not in a worker
         n_jobs = 1  # one named bus: runs in parallel would hear each other's nodes
@@ -152,7 +93,7 @@ def tracking(
     with ProcessPoolExecutor(max_workers=n_jobs) as pool:
         futures = {
             pool.submit(
-                _tracking_run, params_file, scene, path_spec, c, v, str(base / f"{c}-{v:g}"), bus
+                tracking_run, params_file, scene, path_spec, c, v, str(base / f"{c}-{v:g}"), bus
             ): (c, v)
             for c, v in tasks
         }
@@ -186,7 +127,7 @@ def _plot(rows: list[dict], path: object, out: FsPath, scene: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from roburoc_driver.analysis.truth import load_truth
+    from roburoc_driver.experiments.truth import load_truth
     from roburoc_driver.model.terrain import parse_scene
 
     fig, ax = plt.subplots(figsize=(12, 5))

@@ -8,32 +8,8 @@ from pathlib import Path as FsPath
 
 import click
 
-from cli.analyze import parse_list
-from cli.analyze_step import CROSSING_CONTROLLERS
-from cli.common import handle_errors, params_option, print_json
-
-H_MAX_OVER_R = 1.4  # upper end of the bisection, in wheel radii
-
-
-def _bisect_worker(
-    params_file: str | None, mu: float, controller: str, steps: int, base: str
-) -> dict:
-    """One controller's bisection at one mu: sequential lockstep runs in this worker."""
-    from cli.analyze_step import run_crossing
-    from roburoc_driver.analysis.crossing import bisect_clearance
-    from roburoc_driver.model.params import load_params
-
-    r = load_params(params_file).geometry.wheel_radius
-    runs: list[dict] = []
-
-    def crosses(h_over_r: float) -> bool:
-        d = FsPath(base) / f"{controller}-mu{mu:g}-h{h_over_r:.4f}"
-        row = run_crossing(params_file, h_over_r * r, mu, controller, str(d))
-        runs.append(row)
-        return bool(row["crossed"])
-
-    best, trials = bisect_clearance(crosses, 0.0, H_MAX_OVER_R, steps)
-    return {"mu": mu, "controller": controller, "h_over_r": best, "trials": trials, "runs": runs}
+from cli.common import handle_errors, params_option, parse_list, print_json
+from roburoc_driver.control.registry import controller_names
 
 
 @click.command("clearance")
@@ -65,7 +41,7 @@ def clearance(
     import json
 
     from roburoc_driver.errors import ConfigError
-    from roburoc_driver.model.kinetostatics import quasi_static_max_step
+    from roburoc_driver.experiments.quasistatic import quasi_static_max_step
     from roburoc_driver.model.params import load_params
 
     params = load_params(params_file)
@@ -77,15 +53,16 @@ def clearance(
     n_jobs = jobs or os.cpu_count() or 1
     if n_jobs < 1:
         raise ConfigError("--jobs must be >= 1")
-    from cli.simrun import make_run_dir
+    from roburoc_driver.experiments.simrun import make_run_dir
+    from roburoc_driver.experiments.step_runs import bisect_worker
 
     base = make_run_dir(out, "clearance-")
     results: dict[tuple[float, str], dict] = {}
     with ProcessPoolExecutor(max_workers=n_jobs) as pool:
         futures = [
-            pool.submit(_bisect_worker, params_file, m, c, steps, str(base))
+            pool.submit(bisect_worker, params_file, m, c, steps, str(base))
             for m in mu_list
-            for c in CROSSING_CONTROLLERS
+            for c in controller_names(crossing=True)
         ]
         with click.progressbar(
             length=len(futures), label="bisections", file=click.get_text_stream("stderr")

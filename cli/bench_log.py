@@ -23,9 +23,9 @@ def bench_log(minutes: float, keep: str | None, as_json: bool) -> None:
     """Synthesise a run of MINUTES at 100 Hz (the bus traffic and topics of a real run, ground
     truth at 250 Hz, written through the real log writers) and time `log summary` on it."""
     from cli.bench import machine
-    from roburoc_driver.analysis.logsummary import summarize
     from roburoc_driver.errors import ConfigError
-    from roburoc_driver.logs.synth import synth_run
+    from roburoc_driver.experiments.logsummary import summarize
+    from roburoc_driver.experiments.synth_log import synth_run
 
     if not 0.05 <= minutes <= 120:
         raise ConfigError("--minutes must be in [0.05, 120]")

@@ -11,6 +11,7 @@ from typing import Any
 
 import click
 
+from roburoc_driver.control.registry import controller_help
 from roburoc_driver.errors import ConfigError, RoburocError
 
 EXIT_USAGE = 2  # bad options or files (click's own convention)
@@ -104,7 +105,7 @@ def _run_options(fn: Callable[..., Any], scene: str, path: str) -> Callable[...,
             "--controller",
             default="kinematic",
             show_default=True,
-            help="kinematic (pure pursuit, velocity mode) or sliding-mode (torque mode).",
+            help=controller_help(),
         ),
         click.option(
             "--speed", type=float, default=1.0, show_default=True, help="Cruise speed, m/s."
@@ -134,3 +135,20 @@ def _run_options(fn: Callable[..., Any], scene: str, path: str) -> Callable[...,
 
 def print_json(obj: Any) -> None:
     click.echo(json.dumps(obj, indent=None, sort_keys=True))
+
+
+def parse_list(text: str, what: str) -> list[float]:
+    """``0.3,0.5,0.8`` or ``START:STOP:STEP`` (inclusive)."""
+    try:
+        if ":" in text:
+            a, b, c = (float(x) for x in text.split(":"))
+            if c <= 0 or b < a:
+                raise ValueError
+            n = int(round((b - a) / c)) + 1
+            return [round(a + i * c, 10) for i in range(n)]
+        values = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError(f"bad {what} {text!r}: expected A,B,C or START:STOP:STEP") from None
+    if not values:
+        raise ConfigError(f"bad {what} {text!r}: empty")
+    return values

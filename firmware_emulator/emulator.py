@@ -8,7 +8,6 @@ serves on 127.0.0.1 (never another address); any number of clients (the driver,
 from __future__ import annotations
 
 import logging
-import random
 import sys
 import threading
 import time
@@ -19,6 +18,7 @@ import can
 import canopen
 
 from firmware_emulator.clock import LockstepGate, RealtimePacer
+from firmware_emulator.context import EmulatorContext
 from firmware_emulator.nodes.base import FirmwareNode
 from firmware_emulator.nodes.drive import DriveFirmware
 from firmware_emulator.nodes.sensors import (
@@ -32,11 +32,13 @@ from firmware_emulator.nodes.sensors import (
 from firmware_emulator.physics.world import World
 from roburoc_driver.bus import BusSpec, open_bus
 from roburoc_driver.errors import BusError, ConfigError
-from roburoc_driver.logs.mcap_log import McapLog
-from roburoc_driver.logs.schemas import EMULATOR_EVENT_SCHEMA, TRUTH_SCHEMA
+from roburoc_driver.logs.truth import EmulatorEvent, TruthLog
 from roburoc_driver.model.params import Params
 from roburoc_driver.model.terrain import Scene
+from roburoc_driver.protocol.clock import Clock
+from roburoc_driver.protocol.nmt import COB_HEARTBEAT, COB_SYNC, NODE_ID_MASK
 from roburoc_driver.protocol.nodes import NODES, resolve_node
+from roburoc_driver.spec import parse_spec
 
 log = logging.getLogger(__name__)
 
@@ -51,17 +53,16 @@ class Fault:
 
 
 def parse_fault(text: str) -> Fault:
-    kind, _, rest = text.partition(":")
-    if kind != "silence":
+    spec = parse_spec(text, "--fault")
+    if spec.name != "silence":
         raise ConfigError(f"bad --fault {text!r}: only silence:node=ID,at=SECONDS is known")
-    items = dict(part.partition("=")[::2] for part in rest.split(",") if part)
-    if "node" not in items:
+    if "node" not in spec.items:
         raise ConfigError(f"bad --fault {text!r}: needs node=ID")
     try:
-        at = float(items.get("at", "0"))
+        at = float(spec.items.get("at", "0"))
     except ValueError:
         raise ConfigError(f"bad --fault {text!r}: at must be seconds") from None
-    return Fault(kind, resolve_node(items["node"]).node_id, at)
+    return Fault(spec.name, resolve_node(spec.items["node"]).node_id, at)
 
 
 class _Network(canopen.Network):
@@ -72,24 +73,9 @@ class _Network(canopen.Network):
         self._silenced = silenced
 
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
-        if can_id & 0x7F in self._silenced and can_id != 0x80:
+        if can_id & NODE_ID_MASK in self._silenced and can_id != COB_SYNC:
             return
         super().send_message(can_id, data, remote)
-
-
-class EmulatorContext:
-    def __init__(self, params: Params, clock: str) -> None:
-        self.params = params
-        self.clock = clock
-        self.world: World | None = None
-        self.silenced_ids: set[int] = set()
-
-    def now(self) -> float:
-        """Emulator time: simulated seconds (equals wall seconds in realtime)."""
-        return self.world.t if self.world is not None else 0.0
-
-    def rng(self, node_id: int) -> random.Random:
-        return random.Random(self.params.physics.seed * 1000 + node_id)
 
 
 class Emulator:
@@ -102,13 +88,11 @@ class Emulator:
         log_path: str | None = None,
         faults: tuple[Fault, ...] = (),
     ) -> None:
-        self.params, self.scene, self.spec, self.clock = params, scene, bus, clock
+        self.params, self.scene, self.spec = params, scene, bus
+        self.clock = Clock(clock)
         self.faults = list(faults)
         self.ctx = EmulatorContext(params, clock)
-        self.log = McapLog(log_path, profile="roburoc-emulator") if log_path else None
-        if self.log:
-            self.log.channel("/truth/state", "roburoc.TruthState", TRUTH_SCHEMA)
-            self.log.channel("/truth/events", "roburoc.EmulatorEvent", EMULATOR_EVENT_SCHEMA)
+        self.log = TruthLog(log_path) if log_path else None
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._server: Any = None
@@ -146,17 +130,16 @@ class Emulator:
     def _make_nodes(self) -> list[FirmwareNode]:
         nodes: list[FirmwareNode] = []
         for spec in NODES:
-            i = spec.node_id
             if spec.device_type == "drive":
-                nodes.append(DriveFirmware(spec, self.ctx, wheel=i - 1))
+                nodes.append(DriveFirmware(spec, self.ctx, wheel=spec.index))
             elif spec.device_type == "pump":
                 nodes.append(PumpFirmware(spec, self.ctx))
             elif spec.device_type == "inclinometer":
-                nodes.append(InclinometerFirmware(spec, self.ctx, module=i - 8))
+                nodes.append(InclinometerFirmware(spec, self.ctx, module=spec.index))
             elif spec.device_type == "ultrasonic":
-                nodes.append(UltrasonicFirmware(spec, self.ctx, front=i == 11))
+                nodes.append(UltrasonicFirmware(spec, self.ctx, front=spec.front))
             elif spec.device_type == "bumper":
-                nodes.append(BumperFirmware(spec, self.ctx, front=i == 13))
+                nodes.append(BumperFirmware(spec, self.ctx, front=spec.front))
             elif spec.device_type == "imu":
                 nodes.append(ImuFirmware(spec, self.ctx))
             else:
@@ -173,10 +156,11 @@ class Emulator:
         self.bus = self._open_bus()
         self.network = _Network(self.bus, self.ctx.silenced_ids)
         self.nodes = self._make_nodes()
+        self.by_id = {node.spec.node_id: node for node in self.nodes}
         for node in self.nodes:
             node.attach(self.network)
-        self.network.subscribe(0x80, self._on_sync)
-        master = 0x700 + self.params.bus.master_node_id
+        self.network.subscribe(COB_SYNC, self._on_sync)
+        master = COB_HEARTBEAT + self.params.bus.master_node_id
         self.network.subscribe(master, self._on_master_heartbeat)
         self.network.notifier = can.Notifier(self.bus, self.network.listeners, 0.5)
         for node in self.nodes:
@@ -204,7 +188,7 @@ class Emulator:
     def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
         self.sync_count += 1
         counter = data[0] if len(data) >= 1 else None
-        if self.clock == "lockstep":
+        if self.clock is Clock.LOCKSTEP:
             self.gate.post(counter)
         else:
             for node in self.nodes:
@@ -221,7 +205,7 @@ class Emulator:
             for node in self.nodes:
                 node.service(now)
             for fault in list(self.faults):
-                node = self.nodes[fault.node_id - 1]
+                node = self.by_id[fault.node_id]
                 if (
                     node.operational_since is not None
                     and self.ctx.now() - node.operational_since >= fault.at
@@ -237,17 +221,16 @@ class Emulator:
             node.physics_step(world, dt)
         world.step()
         if self.log and world.steps % self.params.physics.truth_decimation == 0:
-            t_ns = time.time_ns() if self.clock == "realtime" else int(round(world.t * 1e9))
-            self.log.write("/truth/state", world.truth(), t_ns)
+            t_ns = time.time_ns() if self.clock is Clock.REALTIME else int(round(world.t * 1e9))
+            self.log.state(world.truth(), t_ns)
 
     def _physics(self) -> None:
         world = self.world
-        if self.clock == "realtime":
+        if self.clock is Clock.REALTIME:
             pacer = RealtimePacer(world.dt)
             while not self._stop.is_set():
                 pacer.wait()
                 self._step()
-            self.late_steps = pacer.late_steps
             return
         while not self._stop.is_set():
             item = self.gate.get(timeout=0.1)
@@ -263,8 +246,9 @@ class Emulator:
     def _event(self, kind: str, text: str) -> None:
         log.info("%s: %s", kind, text)
         if self.log:
-            t_ns = time.time_ns() if self.clock == "realtime" else int(round(self.ctx.now() * 1e9))
-            self.log.write("/truth/events", {"t": self.ctx.now(), "kind": kind, "text": text}, t_ns)
+            realtime = self.clock is Clock.REALTIME
+            t_ns = time.time_ns() if realtime else int(round(self.ctx.now() * 1e9))
+            self.log.event(EmulatorEvent(self.ctx.now(), kind, text), t_ns)
 
     def wait(self, timeout: float | None = None) -> bool:
         """Block until stopped (or ``timeout``); True if stopped."""

@@ -1,9 +1,10 @@
 """Firmware common to every node: canopen LocalNode (SDO server, EMCY producer) plus our own
 NMT slave, heartbeat producer, master-heartbeat consumer and synchronous PDOs.
 
-Device subclasses implement ``sample()`` (TPDO values at SYNC), ``on_rpdo(values)`` and
-``physics_step(world, dt)``.  Timing uses the emulator clock (``ctx.now()``): wall time in
-realtime, simulated time in lockstep, except heartbeats, which are wall time as on hardware.
+Device subclasses implement ``sample()`` (the TPDO's typed record at SYNC),
+``on_rpdo(name, record)`` and ``physics_step(world, dt)``.  Timing uses the emulator clock
+(``ctx.now()``): wall time in realtime, simulated time in lockstep, except heartbeats, which
+are wall time as on hardware.
 """
 
 from __future__ import annotations
@@ -12,21 +13,28 @@ import logging
 import struct
 import threading
 import time
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import canopen
 from canopen.nmt import NmtSlave
 
+from firmware_emulator.context import EmulatorContext
+from firmware_emulator.physics.ports import Physics
+from roburoc_driver.protocol.nmt import COB_HEARTBEAT, NmtCommand, NmtState
 from roburoc_driver.protocol.nodes import NodeSpec
-from roburoc_driver.protocol.od import object_dictionary
+from roburoc_driver.protocol.od import object_dictionary, variable
 from roburoc_driver.protocol.pdo import PdoLayout, pdo_layouts
-
-if TYPE_CHECKING:
-    from firmware_emulator.emulator import EmulatorContext
+from roburoc_driver.protocol.records import Record, record_type
+from roburoc_driver.protocol.schedule import sync_due
 
 log = logging.getLogger(__name__)
 
-NMT_PREOP, NMT_OPERATIONAL, NMT_STOPPED, NMT_INIT = 127, 5, 4, 0
+
+_NMT_NEXT: dict[int, NmtState] = {
+    NmtCommand.START: NmtState.OPERATIONAL,
+    NmtCommand.STOP: NmtState.STOPPED,
+    NmtCommand.ENTER_PRE_OPERATIONAL: NmtState.PRE_OPERATIONAL,
+}
 
 
 class _Nmt(NmtSlave):
@@ -46,13 +54,14 @@ class _Nmt(NmtSlave):
 
     def send_command(self, code: int) -> None:
         old = self._state
-        if code in (129, 130):  # reset node / reset communication
-            self._state = NMT_INIT
+        if code in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):
+            self._state = NmtState.INITIALISING
             self.firmware.on_reset()
-            self.network.send_message(0x700 + self.id, [0])  # boot-up
-            self._state = NMT_PREOP
-        elif code in (1, 2, 128):
-            self._state = {1: NMT_OPERATIONAL, 2: NMT_STOPPED, 128: NMT_PREOP}[code]
+            boot_up = bytes([NmtState.INITIALISING])
+            self.network.send_message(COB_HEARTBEAT + self.id, boot_up)
+            self._state = NmtState.PRE_OPERATIONAL
+        elif code in _NMT_NEXT:
+            self._state = _NMT_NEXT[code]
         if self._state != old:
             self.firmware.on_nmt(old, self._state)
 
@@ -89,7 +98,7 @@ class FirmwareNode:
         self.tx_type = {n: lay.transmission_type for n, lay in tpdos}  # 0x180x:2, EDS default
         self.event_timer_ms = {n: lay.event_timer_ms for n, lay in tpdos}  # 0x180x:5
         self.lock = threading.Lock()
-        self.heartbeat_ms = self.od[0x1017].default
+        self.heartbeat_ms = int(variable(self.od, 0x1017).default or 0)
         self._next_heartbeat = 0.0
         self.master_timeout_s = 0.0
         self.master_id = 0
@@ -98,7 +107,7 @@ class FirmwareNode:
         self.silenced = False
         self.errors: list[int] = []
         self.operational_since: float | None = None
-        self._pending: dict[str, dict[str, float]] = {}
+        self._pending: dict[str, Record] = {}
 
     # --- wiring ---------------------------------------------------------------------------
     def attach(self, network: canopen.Network) -> None:
@@ -109,18 +118,20 @@ class FirmwareNode:
                 network.subscribe(layout.cob_id, self._rpdo_handler(layout))
 
     def boot(self) -> None:
-        self.local.nmt.send_command(130)
+        self.local.nmt.send_command(NmtCommand.RESET_COMMUNICATION)
 
     @property
     def nmt_state(self) -> int:
         return self.local.nmt._state
 
     def _rpdo_handler(self, layout: PdoLayout) -> Any:
+        rec = record_type(self.spec.device_type, layout.name)
+
         def handler(can_id: int, data: bytearray, timestamp: float) -> None:
-            if self.nmt_state != NMT_OPERATIONAL or self.silenced:
+            if self.nmt_state != NmtState.OPERATIONAL or self.silenced:
                 return
             try:
-                values = layout.decode(bytes(data))
+                values = rec.decode(layout, bytes(data))
             except Exception:
                 self.emcy(0x8210)  # PDO not processed due to length error
                 return
@@ -152,7 +163,7 @@ class FirmwareNode:
         """SYNC: actuate pending synchronous RPDOs, then send the synchronous TPDOs (with a
         SYNC counter, every Nth one is sent when (counter - 1) % N == 0, as the master
         expects; without, every Nth SYNC counted here)."""
-        if self.nmt_state != NMT_OPERATIONAL or self.silenced:
+        if self.nmt_state != NmtState.OPERATIONAL or self.silenced:
             return
         with self.lock:
             pending, self._pending = self._pending, {}
@@ -162,28 +173,20 @@ class FirmwareNode:
         for name, layout in self.layouts.items():
             if not name.startswith("tpdo"):
                 continue
-            ttype = self.tx_type[name]
-            n = counter - 1 if counter is not None else self.sync_count
-            if 1 <= ttype <= 240 and n % ttype == 0:
+            if sync_due(self.tx_type[name], counter, self.sync_count):
                 self.send_tpdo(layout)
 
     def send_tpdo(self, layout: PdoLayout) -> None:
-        values = self.sample(layout.name)
-        self.network.send_message(layout.cob_id, layout.encode(values, clip=True))
+        record = self.sample(layout.name)
+        self.network.send_message(layout.cob_id, record.encode(layout, clip=True))
 
     def sdo_value(self, index: int, subindex: int = 0) -> int:
+        var = variable(self.od, index, subindex)
         try:
             raw = self.local.data_store[index][subindex]
         except KeyError:
-            obj = self.od[index]
-            var = obj if not hasattr(obj, "subindices") else obj[subindex]
-            return var.default
-        var = (
-            self.od[index]
-            if not hasattr(self.od[index], "subindices")
-            else self.od[index][subindex]
-        )
-        return var.decode_raw(raw)
+            return int(var.default or 0)
+        return int(var.decode_raw(raw))
 
     def on_master_heartbeat(self) -> None:
         self.last_master_heartbeat = time.monotonic()
@@ -193,7 +196,7 @@ class FirmwareNode:
         if self.silenced:
             return
         if self.heartbeat_ms and now_wall >= self._next_heartbeat:
-            self.network.send_message(0x700 + self.spec.node_id, [self.nmt_state])
+            self.network.send_message(COB_HEARTBEAT + self.spec.node_id, bytes([self.nmt_state]))
             self._next_heartbeat = now_wall + self.heartbeat_ms / 1000.0
         last = self.last_master_heartbeat
         if self.master_timeout_s and last is not None and now_wall - last > self.master_timeout_s:
@@ -221,7 +224,7 @@ class FirmwareNode:
         self.operational_since = None
 
     def on_nmt(self, old: int, new: int) -> None:
-        if new == NMT_OPERATIONAL:
+        if new == NmtState.OPERATIONAL:
             self.operational_since = self.ctx.now()
 
     def on_sdo_write(self, index: int, subindex: int, data: bytes) -> None:
@@ -230,11 +233,11 @@ class FirmwareNode:
     def on_master_lost(self) -> None:
         pass
 
-    def on_rpdo(self, name: str, values: dict[str, float]) -> None:
+    def on_rpdo(self, name: str, record: Record) -> None:
         pass
 
-    def sample(self, name: str) -> dict[str, float]:
+    def sample(self, name: str) -> Record:
         raise NotImplementedError
 
-    def physics_step(self, world: Any, dt: float) -> None:
-        pass
+    def physics_step(self, world: Physics, dt: float) -> None:
+        """Write this device's actuator command to the world and read its sensors."""

@@ -13,13 +13,18 @@ from __future__ import annotations
 
 import math
 import struct
-from typing import Any
 
-from firmware_emulator.nodes.base import NMT_OPERATIONAL, FirmwareNode
+from firmware_emulator.context import EmulatorContext
+from firmware_emulator.nodes.base import FirmwareNode
+from firmware_emulator.physics.ports import Physics, WheelActuation
 from roburoc_driver.protocol.cia402 import State402, next_state, statusword
+from roburoc_driver.protocol.modes import DriveMode
+from roburoc_driver.protocol.nmt import NmtState
+from roburoc_driver.protocol.nodes import NodeSpec
+from roburoc_driver.protocol.od import variable
+from roburoc_driver.protocol.records import DriveCommand, DriveStatus, Record
 
 S = State402
-MODE_CSV, MODE_CST = 9, 10
 EMCY_RPDO_TIMEOUT = 0x8250
 STOPPED_SPEED = 0.05  # rad/s: below this the wheel counts as standing
 
@@ -27,7 +32,7 @@ STOPPED_SPEED = 0.05  # rad/s: below this the wheel counts as standing
 class DriveFirmware(FirmwareNode):
     device_type = "drive"
 
-    def __init__(self, spec: Any, ctx: Any, wheel: int) -> None:
+    def __init__(self, spec: NodeSpec, ctx: EmulatorContext, wheel: int) -> None:
         super().__init__(spec, ctx)
         self.wheel = wheel
         d = self.params.drive
@@ -39,7 +44,7 @@ class DriveFirmware(FirmwareNode):
         self.integral = 0.0
         self.last_rpdo: float | None = None
         self.max_torque = d.peak_torque
-        self.mode = MODE_CSV
+        self.mode = DriveMode.CSV.value  # 0x6060 as written by the master
         self.speed = 0.0
         self._rng = ctx.rng(spec.node_id)
 
@@ -52,7 +57,9 @@ class DriveFirmware(FirmwareNode):
                 self.integral = 0.0
         elif index == 0x6072:
             (per_mille,) = struct.unpack("<H", data)
-            self.max_torque = min(per_mille * self.od[0x6072].factor, self.params.drive.peak_torque)
+            self.max_torque = min(
+                per_mille * variable(self.od, 0x6072).factor, self.params.drive.peak_torque
+            )
         elif index == 0x6040:
             (cw,) = struct.unpack("<H", data)
             with self.lock:
@@ -66,11 +73,12 @@ class DriveFirmware(FirmwareNode):
         self.state = new
         self.prev_cw = cw
 
-    def on_rpdo(self, name: str, values: dict[str, float]) -> None:
+    def on_rpdo(self, name: str, record: Record) -> None:
+        assert isinstance(record, DriveCommand)
         self.last_rpdo = self.ctx.now()
-        self._controlword(int(values["controlword"]))
-        self.target_torque = values["target_torque"]
-        self.target_velocity = values["target_velocity"]
+        self._controlword(record.controlword)
+        self.target_torque = record.target_torque
+        self.target_velocity = record.target_velocity
 
     def on_master_lost(self) -> None:
         with self.lock:
@@ -78,7 +86,7 @@ class DriveFirmware(FirmwareNode):
 
     def on_nmt(self, old: int, new: int) -> None:
         super().on_nmt(old, new)
-        if old == NMT_OPERATIONAL and self.state is S.OPERATION_ENABLED:
+        if old == NmtState.OPERATIONAL and self.state is S.OPERATION_ENABLED:
             with self.lock:
                 self.state = S.QUICK_STOP_ACTIVE  # leaving OPERATIONAL stops the drive
 
@@ -94,18 +102,18 @@ class DriveFirmware(FirmwareNode):
         elif self.state is not S.FAULT_REACTION_ACTIVE:
             self.state = S.FAULT
 
-    def sample(self, name: str) -> dict[str, float]:
+    def sample(self, name: str) -> DriveStatus:
         noise = self._rng.gauss(0.0, self.params.sensors.encoder_noise)
-        return {
-            "statusword": statusword(self.state),
-            "torque_actual_value": self.torque,
-            "velocity_actual_value": self.speed + noise,
-        }
+        return DriveStatus(
+            statusword=statusword(self.state),
+            torque_actual_value=self.torque,
+            velocity_actual_value=self.speed + noise,
+        )
 
     # --- physics side ---------------------------------------------------------------------
-    def physics_step(self, world: Any, dt: float) -> None:
+    def physics_step(self, world: Physics, dt: float) -> None:
         d = self.params.drive
-        w = world.wheel_speeds[self.wheel]
+        w = world.wheel_speed(self.wheel)
         self.speed = w
         with self.lock:
             now = self.ctx.now()
@@ -120,7 +128,7 @@ class DriveFirmware(FirmwareNode):
             brake = False
             if state is S.OPERATION_ENABLED:
                 limit = self.max_torque
-                if self.mode == MODE_CST:
+                if self.mode == DriveMode.CST.value:
                     cmd = self.target_torque
                 else:
                     err = self.target_velocity - w
@@ -141,5 +149,4 @@ class DriveFirmware(FirmwareNode):
             self.torque = 0.0
         else:
             self.torque += (cmd - self.torque) * min(1.0, dt / d.torque_time_constant)
-        world.wheel_torque[self.wheel] = self.torque
-        world.brake[self.wheel] = brake
+        world.actuate_wheel(self.wheel, WheelActuation(self.torque, brake))

@@ -5,14 +5,28 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from firmware_emulator.context import EmulatorContext
 from firmware_emulator.nodes.base import FirmwareNode
-from roburoc_driver.control.types import PumpMode
+from firmware_emulator.physics.ports import Physics, PumpActuation
+from roburoc_driver.protocol.modes import PumpMode
+from roburoc_driver.protocol.nmt import NmtState
+from roburoc_driver.protocol.nodes import NodeSpec
+from roburoc_driver.protocol.records import (
+    BumperSample,
+    GnssFix,
+    ImuSample,
+    InclinometerSample,
+    PumpCommand,
+    PumpStatus,
+    Record,
+    UltrasonicSample,
+)
 
 
 class PumpFirmware(FirmwareNode):
     device_type = "pump"
 
-    def __init__(self, spec: Any, ctx: Any) -> None:
+    def __init__(self, spec: NodeSpec, ctx: EmulatorContext) -> None:
         super().__init__(spec, ctx)
         self.mode = PumpMode.PASSIVE
         self.target = 0.0
@@ -20,69 +34,69 @@ class PumpFirmware(FirmwareNode):
         self.pressure = 0.0
         self._rng = ctx.rng(spec.node_id)
 
-    def on_rpdo(self, name: str, values: dict[str, float]) -> None:
+    def on_rpdo(self, name: str, record: Record) -> None:
+        assert isinstance(record, PumpCommand)
         try:
-            mode = PumpMode(int(values["pump_mode"]))
+            mode = PumpMode(record.pump_mode)
         except ValueError:
             self.emcy(0x6320)  # parameter error: unknown mode, keep the current one
             return
         limit = self.params.joints.pitch_limit
         self.mode = mode
-        self.target = max(-limit, min(limit, values["pitch_target"]))
+        self.target = max(-limit, min(limit, record.pitch_target))
 
     def on_master_lost(self) -> None:
         self.mode = PumpMode.LOCKED  # hold the pose rather than let the robot sag
 
-    def physics_step(self, world: Any, dt: float) -> None:
-        world.pump.mode = self.mode
-        world.pump.target = self.target
-        self.angles = world.pitch
+    def physics_step(self, world: Physics, dt: float) -> None:
+        world.actuate_pump(PumpActuation(self.mode, self.target))
+        self.angles = world.pitch_angles()
         h = self.params.hydraulics
         self.pressure = h.base_pressure + h.pressure_per_torque * world.coupling_torque()
 
-    def sample(self, name: str) -> dict[str, float]:
+    def sample(self, name: str) -> PumpStatus:
         s = math.radians(self.params.sensors.pump_angle_noise_deg)
-        return {
-            "front_pitch_angle": self.angles[0] + self._rng.gauss(0, s),
-            "rear_pitch_angle": self.angles[1] + self._rng.gauss(0, s),
-            "pressure": self.pressure,
-            "pump_mode_actual": self.mode.value,
-        }
+        return PumpStatus(
+            front_pitch_angle=self.angles[0] + self._rng.gauss(0, s),
+            rear_pitch_angle=self.angles[1] + self._rng.gauss(0, s),
+            pressure=self.pressure,
+            pump_mode_actual=self.mode.value,
+        )
 
 
 class InclinometerFirmware(FirmwareNode):
     device_type = "inclinometer"
 
-    def __init__(self, spec: Any, ctx: Any, module: int) -> None:
+    def __init__(self, spec: NodeSpec, ctx: EmulatorContext, module: int) -> None:
         super().__init__(spec, ctx)
         self.module = module
         self.attitude = (0.0, 0.0)
         self._rng = ctx.rng(spec.node_id)
 
-    def physics_step(self, world: Any, dt: float) -> None:
+    def physics_step(self, world: Physics, dt: float) -> None:
         if world.steps % 2 == 0:  # 250 Hz sampling, plenty for a 100 Hz SYNC
             self.attitude = world.module_attitude(self.module)
 
-    def sample(self, name: str) -> dict[str, float]:
+    def sample(self, name: str) -> InclinometerSample:
         s = math.radians(self.params.sensors.inclinometer_noise_deg)
         roll, pitch = self.attitude
-        return {
-            "slope_long16": pitch + self._rng.gauss(0, s),
-            "slope_lateral16": roll + self._rng.gauss(0, s),
-        }
+        return InclinometerSample(
+            slope_long16=pitch + self._rng.gauss(0, s),
+            slope_lateral16=roll + self._rng.gauss(0, s),
+        )
 
 
 class UltrasonicFirmware(FirmwareNode):
     device_type = "ultrasonic"
 
-    def __init__(self, spec: Any, ctx: Any, front: bool) -> None:
+    def __init__(self, spec: NodeSpec, ctx: EmulatorContext, front: bool) -> None:
         super().__init__(spec, ctx)
         self.front = front
         self.range: float | None = None
         self._next = 0.0
         self._rng = ctx.rng(spec.node_id)
 
-    def physics_step(self, world: Any, dt: float) -> None:
+    def physics_step(self, world: Physics, dt: float) -> None:
         if world.t >= self._next:  # the transducer pings at its own 20 Hz
             self._next = world.t + 1.0 / self.params.sensors.ultrasonic_rate_hz
             r = world.ultrasonic(self.front)
@@ -92,29 +106,30 @@ class UltrasonicFirmware(FirmwareNode):
                 else max(0.0, r + self._rng.gauss(0, self.params.sensors.ultrasonic_noise))
             )
 
-    def sample(self, name: str) -> dict[str, float]:
+    def sample(self, name: str) -> UltrasonicSample:
+        top = self.params.sensors.ultrasonic_range
         if self.range is None:
-            return {"range": self.params.sensors.ultrasonic_range, "range_status": 0}
-        return {"range": min(self.range, self.params.sensors.ultrasonic_range), "range_status": 1}
+            return UltrasonicSample(range=top, range_status=0)
+        return UltrasonicSample(range=min(self.range, top), range_status=1)
 
 
 class BumperFirmware(FirmwareNode):
     device_type = "bumper"
 
-    def __init__(self, spec: Any, ctx: Any, front: bool) -> None:
+    def __init__(self, spec: NodeSpec, ctx: EmulatorContext, front: bool) -> None:
         super().__init__(spec, ctx)
         self.front = front
         self.pressed = False
         self._next_event = 0.0
 
-    def physics_step(self, world: Any, dt: float) -> None:
+    def physics_step(self, world: Physics, dt: float) -> None:
         if world.steps % 5:
             return
         pressed = world.bumper(self.front)
         now = self.ctx.now()
         layout = self.layouts["tpdo1"]
         period = self.event_timer_ms["tpdo1"] / 1000.0
-        if self.nmt_state != 5 or self.silenced:
+        if self.nmt_state != NmtState.OPERATIONAL or self.silenced:
             self.pressed = pressed
             return
         # Event-driven TPDO: on change, and cyclically on the event timer.
@@ -123,8 +138,8 @@ class BumperFirmware(FirmwareNode):
             self._next_event = now + period
             self.send_tpdo(layout)
 
-    def sample(self, name: str) -> dict[str, float]:
-        return {"read_input_1h_to_8h": 1 if self.pressed else 0}
+    def sample(self, name: str) -> BumperSample:
+        return BumperSample(read_input_1h_to_8h=1 if self.pressed else 0)
 
 
 class ImuFirmware(FirmwareNode):
@@ -132,27 +147,27 @@ class ImuFirmware(FirmwareNode):
 
     device_type = "imu"
 
-    def __init__(self, spec: Any, ctx: Any) -> None:
+    def __init__(self, spec: NodeSpec, ctx: EmulatorContext) -> None:
         super().__init__(spec, ctx)
         self._rng = ctx.rng(spec.node_id)
         self.yaw_rate = 0.0
         self.accel = (0.0, 0.0, self.params.physics.gravity)
         self._v_prev: Any = None
 
-    def physics_step(self, world: Any, dt: float) -> None:
-        yaw_rate, accel, v = world.imu(self._v_prev, dt)
-        self._v_prev = v
-        self.yaw_rate, self.accel = yaw_rate, accel
+    def physics_step(self, world: Physics, dt: float) -> None:
+        reading = world.imu_reading(self._v_prev, dt)
+        self._v_prev = reading.velocity
+        self.yaw_rate, self.accel = reading.yaw_rate, reading.specific_force
 
-    def sample(self, name: str) -> dict[str, float]:
+    def sample(self, name: str) -> ImuSample:
         s = self.params.sensors
         g = self._rng.gauss
-        return {
-            "yaw_rate": self.yaw_rate + s.gyro_bias + g(0, s.gyro_noise),
-            "acceleration_x": self.accel[0] + g(0, s.accel_noise),
-            "acceleration_y": self.accel[1] + g(0, s.accel_noise),
-            "acceleration_z": self.accel[2] + g(0, s.accel_noise),
-        }
+        return ImuSample(
+            yaw_rate=self.yaw_rate + s.gyro_bias + g(0, s.gyro_noise),
+            acceleration_x=self.accel[0] + g(0, s.accel_noise),
+            acceleration_y=self.accel[1] + g(0, s.accel_noise),
+            acceleration_z=self.accel[2] + g(0, s.accel_noise),
+        )
 
 
 class GnssFirmware(FirmwareNode):
@@ -160,19 +175,20 @@ class GnssFirmware(FirmwareNode):
 
     device_type = "gnss"
 
-    def __init__(self, spec: Any, ctx: Any) -> None:
+    def __init__(self, spec: NodeSpec, ctx: EmulatorContext) -> None:
         super().__init__(spec, ctx)
         self._rng = ctx.rng(spec.node_id)
         self._next = 0.0
         self.fix = (0.0, 0.0)
 
-    def physics_step(self, world: Any, dt: float) -> None:
-        (x, y, _), _ = world.base_pose()
-        self.fix = (x, y)  # the antenna's true position now; noise is added per fix
+    def physics_step(self, world: Physics, dt: float) -> None:
+        self.fix = (
+            world.antenna_position()
+        )  # the antenna's true position now; noise is added per fix
 
-    def sample(self, name: str) -> dict[str, float]:
+    def sample(self, name: str) -> GnssFix:
         s = self.params.sensors.gnss_noise
-        return {
-            "position_east": self.fix[0] + self._rng.gauss(0, s),
-            "position_north": self.fix[1] + self._rng.gauss(0, s),
-        }
+        return GnssFix(
+            position_east=self.fix[0] + self._rng.gauss(0, s),
+            position_north=self.fix[1] + self._rng.gauss(0, s),
+        )

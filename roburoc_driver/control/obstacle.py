@@ -1,4 +1,4 @@
-"""Obstacle-crossing controllers for straight step crossings (DESIGN.md capability 2).
+"""Obstacle-crossing controllers for straight step crossings (shared/DESIGN.md, capability 2).
 
 ``EqualRateController`` is the study's baseline: every wheel at the same rate ``v / r`` in
 cyclic synchronous velocity mode, the drives' velocity loops deciding the torques.
@@ -26,7 +26,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from roburoc_driver.control.types import Command, DriveMode, Estimate, Reference
 from roburoc_driver.errors import ConfigError
 from roburoc_driver.model.kinetostatics import (
     PlanarConfig,
@@ -43,6 +42,7 @@ from roburoc_driver.model.terrain import Scene
 from roburoc_driver.planning.paths import Path
 from roburoc_driver.solvers import forces_fast
 from roburoc_driver.solvers.forces import ForceDistributionError, optimal_contact_forces
+from roburoc_driver.vocabulary import Command, DriveMode, Estimate, Reference
 
 STATUS_OPTIMAL = 0.0  # Command.info["status"]: numbers, the log takes floats only
 STATUS_INFEASIBLE = 1.0
@@ -93,26 +93,10 @@ def crossing_params(params: Params) -> CrossingParams:
     return p
 
 
-class _SceneProfile:
-    """A scene's height map as a smooth ``Profile`` (steps use ``kinetostatics.Step``)."""
-
-    def __init__(self, scene: Scene) -> None:
-        self.scene = scene
-
-    def height(self, x: float) -> float:
-        return self.scene.height(x)
-
-    def slope(self, x: float) -> float:
-        return self.scene.slope(x)
-
-
 def scene_profile(scene: Scene | None) -> Profile:
-    """The terrain map in the planar model's terms: exact corners for a step."""
-    if scene is None:
-        return Step(0.0)
-    if scene.name == "step":
-        return Step(scene.get("height"), scene.get("x"))
-    return _SceneProfile(scene)
+    """The terrain map in the planar model's terms: the scene's ground (exact corners for a
+    step); flat ground without a scene."""
+    return Step(0.0) if scene is None else scene.ground
 
 
 class _SpeedSchedule:

@@ -21,13 +21,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
-from roburoc_driver.control.types import Command, DriveMode, Estimate, Reference
 from roburoc_driver.errors import ConfigError
 from roburoc_driver.model.params import Params, build_section
+from roburoc_driver.vocabulary import Controller, DriveMode, Estimate, Reference
 
 
 @dataclass(frozen=True)
@@ -73,7 +73,7 @@ def initial_state(
 ) -> np.ndarray:
     """A state at rest, or rolling straight without slip at ``u`` (needs the radius)."""
     if u != 0.0 and wheel_radius is None:
-        raise ValueError("a rolling initial state needs wheel_radius")
+        raise ConfigError("a rolling initial state needs wheel_radius")
     s = np.zeros(STATE_SIZE)
     s[X], s[Y], s[YAW], s[U] = x, y, yaw, u
     s[W] = u / wheel_radius if wheel_radius else 0.0
@@ -239,10 +239,6 @@ def step(model: DynamicModel, state: np.ndarray, torques: np.ndarray, dt: float)
     new[Y] += dt * (new[U] * s + new[V] * c)
     new[YAW] = yaw + dt * new[R]
     return new
-
-
-class Controller(Protocol):
-    def step(self, estimate: Estimate, reference: Reference) -> Command: ...
 
 
 ReferenceFn = Callable[[float, float, float, float], Reference]  # (t, x, y, yaw) -> Reference

@@ -41,7 +41,7 @@ from scipy.optimize import brentq
 
 from roburoc_driver.errors import ConfigError, RoburocError
 from roburoc_driver.model.params import Params
-from roburoc_driver.solvers.forces import ForceSolution, optimal_contact_forces
+from roburoc_driver.model.terrain import Step  # the step scene's ground is the planar step
 
 N_COORDS = 8  # x, z, pitch, q_front, q_rear, th_F, th_M, th_R
 
@@ -62,37 +62,6 @@ class Profile(Protocol):
     def height(self, x: float) -> float: ...
 
     def slope(self, x: float) -> float: ...
-
-
-@dataclass(frozen=True)
-class Step:
-    """Flat ground, then a vertical face at ``x0`` rising by ``rise``, then flat again."""
-
-    rise: float
-    x0: float = 0.0
-
-    def height(self, x: float) -> float:
-        return self.rise if x >= self.x0 else 0.0
-
-    def slope(self, x: float) -> float:
-        return 0.0
-
-    def closest_point(self, cx: float, cz: float) -> tuple[float, float]:
-        """Nearest point of ground, face or top.  On a (near) tie the later segment wins: a
-        wheel moving forward is leaving the earlier one (at the foot of the face it then
-        rests on the face, the configuration that must climb)."""
-        x0, h = self.x0, self.rise
-        gx = min(cx, x0)
-        fz = min(max(cz, 0.0), h)
-        tx = max(cx, x0)
-        best, bd = (tx, h), (tx - cx) ** 2 + (h - cz) ** 2
-        tie = 1e-12 * (1.0 + bd)
-        d_face = (x0 - cx) ** 2 + (fz - cz) ** 2
-        if d_face < bd - tie:
-            best, bd = (x0, fz), d_face
-        if (gx - cx) ** 2 + cz * cz < bd - tie:
-            best = (gx, 0.0)
-        return best
 
 
 def closest_point(profile: Profile, cx: float, cz: float) -> tuple[float, float]:
@@ -350,43 +319,6 @@ def force_transmission(
     return geom.r * np.eye(3), D
 
 
-@dataclass(frozen=True)
-class TractionEllipse:
-    """Traction ellipse(-oid) of the force part ``D_f`` (rows = wheels) of ``D``.
-
-    Unweighted: ``{D_f^T u : |u| <= 1}``, semi-axes = singular values of ``D_f``,
-    ``sigma = det(D_f^T D_f)^(1/2)`` (their product).  Weighted by the normal-force
-    distribution ``P = diag(f_N,i / mean_j f_N,j)`` (a wheel carrying no load transmits no
-    traction; equal loads give ``P = I``): ``{D_f^T P u}``, semi-axes = square roots of the
-    eigenvalues of ``D_f^T P P^T D_f`` (whose singular values are their squares),
-    ``sigma_weighted = det(D_f^T P P^T D_f)^(1/2)``.  ``axes`` columns are the semi-axis vectors.
-    """
-
-    sigma: float
-    sigma_weighted: float
-    singular_values: np.ndarray
-    weighted_singular_values: np.ndarray
-    axes: np.ndarray
-    weighted_axes: np.ndarray
-
-
-def traction_ellipse(D_f: np.ndarray, f_n: np.ndarray) -> TractionEllipse:
-    """Traction ellipse of ``D_f`` (one row per wheel) with normal forces ``f_n`` per wheel."""
-    f_n = np.asarray(f_n, dtype=float)
-    mean = float(np.mean(f_n))
-    P = np.diag(np.clip(f_n, 0.0, None) / mean) if mean > 0 else np.zeros((len(f_n),) * 2)
-
-    def ellipse(M: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-        vals, vecs = np.linalg.eigh(M.T @ M)
-        vals = np.clip(vals[::-1], 0.0, None)
-        sv = np.sqrt(vals)
-        return float(np.sqrt(np.prod(vals))), sv, vecs[:, ::-1] * sv
-
-    s, sv, ax = ellipse(D_f)
-    sw, svw, axw = ellipse(P.T @ D_f)
-    return TractionEllipse(s, sw, sv, svw, ax, axw)
-
-
 # --- placing the robot on a profile ---------------------------------------------------------
 
 
@@ -583,7 +515,8 @@ def step_crossing(
     return _crossing_cached(geom, float(height), float(max_move), float(margin))
 
 
-# --- the step crossing: forces, traction, clearance -----------------------------------------
+# --- the step crossing: weights and limits of the force distribution ----------------------
+# (the distribution itself, traction rows and clearance bounds: experiments.quasistatic)
 
 
 def default_weight(geom: PlanarGeometry) -> float:
@@ -594,133 +527,3 @@ def default_weight(geom: PlanarGeometry) -> float:
 def planar_force_limit(params: Params) -> float:
     """Bound on |f_T| of a planar contact: two wheels at ``drive.peak_torque`` each."""
     return 2.0 * params.drive.peak_torque / params.geometry.wheel_radius
-
-
-@dataclass(frozen=True)
-class TractionRow:
-    """One configuration of a quasi-static step crossing."""
-
-    position: float  # middle axle x, m
-    config: PlanarConfig
-    forces: ForceSolution  # optimal contact forces (f_T, f_N) x (front, middle, rear)
-    traction: np.ndarray  # |f_T| / f_N per wheel (NaN when infeasible)
-    torques: np.ndarray  # N m per physical wheel (half the planar wheel torque r f_T)
-    ellipse: TractionEllipse
-
-    @property
-    def sigma(self) -> float:
-        return self.ellipse.sigma
-
-    @property
-    def sigma_weighted(self) -> float:
-        return self.ellipse.sigma_weighted
-
-
-def traction_along_step(
-    params: Params,
-    height: float,
-    n: int = 60,
-    mu: float | None = None,
-    w: float | None = None,
-    pitch_passive: bool = True,
-) -> list[TractionRow]:
-    """Optimal forces, traction ratios, torques and traction ellipses over a step crossing.
-
-    ``n`` rows evenly spaced in the summed travel of the three wheels (so the climbing phases
-    get their share).  ``mu`` defaults to ``physics.ground_mu``, ``w`` to
-    :func:`default_weight`; torque limits from ``drive.peak_torque``.  The weighted ellipse
-    uses the optimal normal forces.  Pure computation: no plotting, no I/O.
-    """
-    geom = PlanarGeometry.from_params(params)
-    mu = params.physics.ground_mu if mu is None else mu
-    w = default_weight(geom) if w is None else w
-    limit = planar_force_limit(params)
-    crossing = step_crossing(geom, height, max_move=0.02)
-    centres = np.array([c.centres for _, c in crossing])
-    travel = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(centres, axis=0).T).sum(0))])
-    picks = np.unique(np.searchsorted(travel, np.linspace(0.0, travel[-1], n)))
-    rows, prev = [], None
-    for cfg, contacts in (crossing[int(i)] for i in picks):
-        Gb, gb = equilibrium(geom, cfg, contacts, pitch_passive)
-        sol = optimal_contact_forces(Gb, gb, mu, w, warm_start=prev, f_t_max=limit)
-        F = sol.f.reshape(3, 2)
-        ok = sol.status == "optimal"
-        prev = sol.f if ok else prev
-        traction = np.abs(F[:, 0]) / F[:, 1] if ok else np.full(3, np.nan)
-        _, D = force_transmission(geom, cfg, contacts, pitch_passive)
-        f_n = F[:, 1] if ok else np.ones(3)
-        rows.append(
-            TractionRow(
-                cfg.x, cfg, sol, traction, 0.5 * geom.r * F[:, 0], traction_ellipse(D[:, :2], f_n)
-            )
-        )
-    return rows
-
-
-def crossing_feasible(
-    params: Params,
-    height: float,
-    mu: float,
-    *,
-    max_move: float = 0.03,
-    pitch_passive: bool = True,
-    check_pitch_limit: bool = False,
-) -> bool:
-    """True when every configuration of the crossing has a contact-force distribution inside
-    the friction cones and the torque limits (and, optionally, within ``joints.pitch_limit``).
-    A step the wheels cannot reach (no placement of all three) is not crossable."""
-    geom = PlanarGeometry.from_params(params)
-    w, limit, prev = default_weight(geom), planar_force_limit(params), None
-    try:
-        crossing = step_crossing(geom, height, max_move)
-    except PlacementError:
-        return False
-    for cfg, contacts in crossing:
-        if check_pitch_limit and max(abs(cfg.q_front), abs(cfg.q_rear)) > params.joints.pitch_limit:
-            return False
-        Gb, gb = equilibrium(geom, cfg, contacts, pitch_passive)
-        sol = optimal_contact_forces(Gb, gb, mu, w, warm_start=prev, f_t_max=limit)
-        if sol.status != "optimal":
-            return False
-        prev = sol.f
-    return True
-
-
-def quasi_static_max_step(
-    params: Params,
-    mu: float,
-    *,
-    max_move: float = 0.03,
-    tol: float = 0.01,
-    h_max_over_r: float = 3.0,
-    pitch_passive: bool = True,
-    check_pitch_limit: bool = False,
-) -> float:
-    """Largest step height / wheel radius whose quasi-static crossing is force-feasible.
-
-    Bisection on the height with :func:`crossing_feasible` (friction cones of coefficient
-    ``mu``, wheel torque limits; ``check_pitch_limit`` adds the joint range).  Non-decreasing
-    in ``mu``: the configurations do not depend on ``mu`` and a larger ``mu`` only widens the
-    cones, so every test passing for ``mu`` passes for a larger one, and the bisection path
-    can only move up.  Feasibility need not be monotone in the height, so this is the top of
-    the feasible interval the bisection finds.  Returns ``h_max_over_r`` when that height is
-    itself feasible; resolution ``tol`` (in h / r).
-    """
-    r = params.geometry.wheel_radius
-    kw = {
-        "max_move": max_move,
-        "pitch_passive": pitch_passive,
-        "check_pitch_limit": check_pitch_limit,
-    }
-    if not crossing_feasible(params, 0.0, mu, **kw):
-        return 0.0
-    lo, hi = 0.0, h_max_over_r
-    if crossing_feasible(params, hi * r, mu, **kw):
-        return hi
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        if crossing_feasible(params, mid * r, mu, **kw):
-            lo = mid
-        else:
-            hi = mid
-    return lo

@@ -9,9 +9,9 @@ from click.testing import CliRunner
 
 from cli.main import cli
 from roburoc_driver.bus import open_bus, parse_bus_spec
+from roburoc_driver.experiments.synth_log import synth_run
 from roburoc_driver.logs.canio import iter_frames, replay, tick_schedule, wall_schedule
 from roburoc_driver.logs.inspect import McapScan
-from roburoc_driver.logs.synth import synth_run
 
 RESOLUTION = {"asc": 1e-5, "blf": 1e-5, "log": 1e-5, "csv": 1e-6}
 

@@ -9,9 +9,9 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from roburoc_driver.logs import schemas as S
 from roburoc_driver.logs.driver_log import DriverLog
 from roburoc_driver.logs.mcap_log import McapLog
+from roburoc_driver.logs.truth import EMULATOR_EVENT_SCHEMA, TRUTH_SCHEMA
 from roburoc_driver.protocol.nodes import DRIVE_IDS, NODES
 from roburoc_driver.protocol.pdo import pdo_layouts
 
@@ -84,6 +84,12 @@ def _tick(log: DriverLog, k: int, t: float, speed: float, wall_ns: int) -> None:
         "bumpers": [False, False],
     }
     w("/driver/estimate", est, wall_ns)
+    _tick_plan(log, k, t, speed, wall_ns)
+
+
+def _tick_plan(log: DriverLog, k: int, t: float, speed: float, wall_ns: int) -> None:
+    """The filter, reference, command and timing records of one synthetic tick."""
+    x, w, six = speed * t, log.log.write, [speed / 0.234] * 6
     w(
         "/driver/filter",
         {
@@ -164,8 +170,8 @@ def synth_run(
 
 def _truth(path: Path, seconds: float, speed: float, t0: float) -> None:
     log = McapLog(path, profile="roburoc-emulator")
-    log.channel("/truth/state", "roburoc.TruthState", S.TRUTH_SCHEMA)
-    log.channel("/truth/events", "roburoc.EmulatorEvent", S.EMULATOR_EVENT_SCHEMA)
+    log.channel("/truth/state", "roburoc.TruthState", TRUTH_SCHEMA)
+    log.channel("/truth/events", "roburoc.EmulatorEvent", EMULATOR_EVENT_SCHEMA)
     log.write("/truth/events", {"t": 0.0, "kind": "boot", "text": "synthetic"}, int(t0 * 1e9))
     for i in range(int(seconds * TRUTH_HZ)):
         t = i / TRUTH_HZ

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from roburoc_driver.analysis.truth import Truth, tracking_metrics
+from roburoc_driver.experiments.truth import Truth, tracking_metrics
 from roburoc_driver.logs.inspect import McapScan, run_files
 from roburoc_driver.network import EMCY_TEXT
 from roburoc_driver.planning import paths
