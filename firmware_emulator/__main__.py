@@ -20,9 +20,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--bus", default=None)
     ap.add_argument("--log", dest="log_path", default=None)
     ap.add_argument("--fault", dest="faults", action="append", default=[])
+    ap.add_argument("--live", dest="live_port", type=int, default=None)
     a = ap.parse_args(argv)
     try:
-        serve(a.scene, a.params_file, a.clock, a.bus, a.log_path, tuple(a.faults))
+        serve(
+            a.scene,
+            a.params_file,
+            a.clock,
+            a.bus,
+            a.log_path,
+            tuple(a.faults),
+            live_port=a.live_port,
+        )
     except ConfigError as exc:
         print(f"Error: {exc}", file=sys.stderr)
         return 2

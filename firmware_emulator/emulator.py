@@ -8,6 +8,7 @@ serves on 127.0.0.1 (never another address); any number of clients (the driver,
 from __future__ import annotations
 
 import logging
+import os
 import sys
 import threading
 import time
@@ -32,6 +33,7 @@ from firmware_emulator.nodes.sensors import (
 from firmware_emulator.physics.world import World
 from roburoc_driver.bus import BusSpec, open_bus
 from roburoc_driver.errors import BusError, ConfigError
+from roburoc_driver.logs.mcap_log import Sink
 from roburoc_driver.logs.truth import EmulatorEvent, TruthLog
 from roburoc_driver.model.params import Params
 from roburoc_driver.model.terrain import Scene
@@ -87,12 +89,15 @@ class Emulator:
         clock: str = "realtime",
         log_path: str | None = None,
         faults: tuple[Fault, ...] = (),
+        live: Sink | None = None,
     ) -> None:
         self.params, self.scene, self.spec = params, scene, bus
         self.clock = Clock(clock)
         self.faults = list(faults)
         self.ctx = EmulatorContext(params, clock)
-        self.log = TruthLog(log_path) if log_path else None
+        if live is not None and not log_path:
+            log_path = os.devnull  # the live view alone: the same records, no file
+        self.log = TruthLog(log_path, live) if log_path else None
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._server: Any = None

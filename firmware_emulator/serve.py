@@ -10,6 +10,7 @@ from firmware_emulator import READY
 from firmware_emulator.emulator import Emulator, parse_fault
 from roburoc_driver.bus import resolve_bus_spec
 from roburoc_driver.errors import RoburocError
+from roburoc_driver.logs.live import LiveServer
 from roburoc_driver.model.params import load_params
 from roburoc_driver.model.terrain import parse_scene
 
@@ -22,15 +23,20 @@ def serve(
     log_path: str | None,
     faults: tuple[str, ...],
     say: Callable[[str], None] = print,
+    live_port: int | None = None,
 ) -> None:
     """Start the nodes, say ``READY: ...``, run until a signal, stop cleanly.
 
-    Raises :class:`RoburocError` for bad options and when an emulator thread failed."""
+    Raises :class:`RoburocError` for bad options and when an emulator thread failed.
+    ``live_port``: serve the ground truth on a Foxglove WebSocket server (0: a free port)."""
     params = load_params(params_file)
     sc = parse_scene(scene, params.physics.ground_mu)
     spec = resolve_bus_spec(bus)
     fault_list = tuple(parse_fault(f) for f in faults)
-    em = Emulator(params, sc, spec, clock, log_path, fault_list)
+    live = LiveServer(live_port, "roburoc-emulator") if live_port is not None else None
+    if live is not None:
+        say(f"live: ground truth on {live.url} (Foxglove: open connection, Foxglove WebSocket)")
+    em = Emulator(params, sc, spec, clock, log_path, fault_list, live)
 
     def on_signal(signum: int, frame: object) -> None:
         em._stop.set()
@@ -47,5 +53,7 @@ def serve(
             pass
     finally:
         em.stop()
+        if live is not None:
+            live.close()
     if em.error is not None:
         raise RoburocError(f"emulator failed: {em.error}")

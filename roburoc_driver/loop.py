@@ -23,6 +23,8 @@ from roburoc_driver.devices.proxies import Devices, Snapshot, controlword_for
 from roburoc_driver.errors import ConfigError
 from roburoc_driver.estimation.fusion import Fusion
 from roburoc_driver.logs.driver_log import DriverLog
+from roburoc_driver.logs.foxglove_msgs import robot_scene
+from roburoc_driver.logs.mcap_log import Sink
 from roburoc_driver.model.params import Params
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.network import Master
@@ -254,18 +256,28 @@ def _drive_targets(snap: Snapshot, i: int, out: Output) -> tuple[int, float, flo
     return cw, 0.0, out.cmd.wheels[i]
 
 
+def _driver_log(params: Params, cfg: RunConfig, path: str, live: Sink | None) -> DriverLog:
+    """The driver's log with the scene Foxglove draws: terrain, path, modules, wheels."""
+    scene = cfg.scene
+    height = scene.height if scene is not None else (lambda x, y: 0.0)
+    entities = robot_scene(params.geometry, cfg.path.xy, height)
+    return DriverLog(path, live=live, scene=entities, geometry=params.geometry)
+
+
 def run_driver(
     params: Params,
     bus: BusSpec,
     cfg: RunConfig,
     log_path: str | None = None,
     progress: Callable[[str], None] = print,
+    live: Sink | None = None,
 ) -> RunResult:
-    """Open the bus, boot the network, run the loop, stop the nodes, close everything."""
+    """Open the bus, boot the network, run the loop, stop the nodes, close everything.
+    ``live`` (a ``logs.live.LiveServer``) also gets every message of the log."""
     cfg.validate(params)
     # The bus thread must get the GIL quickly when a TPDO arrives (default switch: 5 ms).
     sys.setswitchinterval(0.0005)
-    log = DriverLog(log_path) if log_path else None
+    log = _driver_log(params, cfg, log_path, live) if log_path else None
     can_bus = open_bus(bus)
     master = Master(can_bus, params)
     devices = Devices()

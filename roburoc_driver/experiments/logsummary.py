@@ -19,6 +19,8 @@ from typing import Any
 import numpy as np
 
 from roburoc_driver.experiments.truth import Truth, tracking_metrics
+from roburoc_driver.logs import canframes
+from roburoc_driver.logs import truth as logs_truth
 from roburoc_driver.logs.inspect import McapScan, run_files
 from roburoc_driver.network import EMCY_TEXT
 from roburoc_driver.planning import paths
@@ -28,6 +30,7 @@ from roburoc_driver.protocol.pdo import pdo_layouts
 
 BIN_S = 0.1  # bus load time bins, s
 BITRATE = 1_000_000
+_WORST_BITS = np.array([frame_bits_worst(n) for n in range(9)], dtype=float)
 # CiA 301 function codes (COB-ID >> 7) that carry a node id in the low 7 bits.
 FUNCTIONS = {
     0x1: "EMCY",
@@ -68,17 +71,18 @@ def _tpdo_dlc() -> dict[int, int]:
 
 
 def _chunk_messages(view: Any, cid: int | None) -> list[dict]:
-    """One chunk's messages of one channel, decoded in one json call."""
+    """One chunk's JSON messages of one channel (file order), decoded in one json call."""
     if cid is None or cid not in view.index:
         return []
-    return json.loads(b"[" + b",".join(p for _, p in view.payloads(cid)) + b"]")
+    return json.loads(b"[" + view.joined(cid, b",") + b"]")
 
 
 @dataclass
 class DriverStats:
     """Everything `summary` needs from driver.mcap, gathered in one pass."""
 
-    frames: Counter = field(default_factory=Counter)  # (bin, dir, id, dlc) -> frames
+    frames: Counter = field(default_factory=Counter)  # (dir, id, dlc) -> frames
+    bin_bits: Counter = field(default_factory=Counter)  # BIN_S bin -> bits (worst case)
     emcys: list[dict] = field(default_factory=list)
     timing: list[tuple[float, float, int, bool, bool]] = field(default_factory=list)
     tick_wall_ns: list[int] = field(default_factory=list)  # first and last tick log time
@@ -89,27 +93,48 @@ class DriverStats:
     scan: McapScan | None = None  # the finished pass: channels, counts, times, health
 
 
-def _frame_pass(stats: DriverStats, frames: list[dict]) -> None:
-    stats.frames.update((int(m["t"] / BIN_S), m["dir"], m["id"], m["dlc"]) for m in frames)
-    for m in frames:
-        if 0x80 < m["id"] < 0x100:
-            data = bytes.fromhex(m["data"])
-            code = int.from_bytes(data[:2], "little") if len(data) >= 2 else 0
-            stats.emcys.append(
-                {
-                    "t": m["t"],
-                    "node": node_name(m["id"] - 0x80),
-                    "code": f"0x{code:04X}",
-                    "text": EMCY_TEXT.get(code, "") if code else "error reset",
-                }
-            )
+def _frame_pass(stats: DriverStats, frames: np.ndarray) -> None:
+    """Count one chunk's frames per (bin, dir, id, dlc) with numpy; pick out the EMCYs."""
+    if not len(frames):
+        return
+    bins = (frames["t"] / BIN_S).astype(np.int64)
+    ub, inv = np.unique(bins, return_inverse=True)
+    bits = np.bincount(inv, weights=_WORST_BITS[np.minimum(frames["dlc"], 8)])
+    for b, n in zip(ub.tolist(), bits.tolist(), strict=True):
+        stats.bin_bits[b] += int(n)
+    # one int64 key per frame: (dir, 29-bit id, dlc 0..15)
+    key = (frames["dir"].astype(np.int64) << 33) | (frames["id"].astype(np.int64) << 4)
+    uniq, counts = np.unique(key | frames["dlc"], return_counts=True)
+    for k, n in zip(uniq.tolist(), counts.tolist(), strict=True):
+        stats.frames[(canframes.DIRS[k >> 33], (k >> 4) & 0x1FFFFFFF, k & 0xF)] += n
+    emcy = frames[(frames["id"] > 0x80) & (frames["id"] < 0x100)]
+    for m in canframes.to_dicts(emcy):
+        data = bytes.fromhex(m["data"])
+        code = int.from_bytes(data[:2], "little") if len(data) >= 2 else 0
+        stats.emcys.append(
+            {
+                "t": m["t"],
+                "node": node_name(m["id"] - 0x80),
+                "code": f"0x{code:04X}",
+                "text": EMCY_TEXT.get(code, "") if code else "error reset",
+            }
+        )
+
+
+def _chunk_frames(view: Any, cid: int | None) -> np.ndarray:
+    if cid is None or cid not in view.index:
+        return np.zeros(0, canframes.FRAME_DTYPE)
+    _, length = view.spans(cid)
+    return np.frombuffer(
+        view.joined(cid, skip=canframes.header_size(length)), canframes.FRAME_DTYPE
+    )
 
 
 def read_driver(path: str | FsPath, check_crc: bool = False) -> DriverStats:
     scan, st = McapScan(path, check_crc=check_crc), DriverStats()
     for view in scan.chunks():
         ids = {c.topic: c.id for c in scan.channels.values()}
-        _frame_pass(st, _chunk_messages(view, ids.get("/can/frames")))
+        _frame_pass(st, _chunk_frames(view, ids.get("/can/frames")))
         timing = view.index.get(ids.get("/driver/timing"))
         if timing is not None and len(timing):
             if not st.tick_wall_ns:
@@ -129,41 +154,10 @@ def read_driver(path: str | FsPath, check_crc: bool = False) -> DriverStats:
 
 
 def read_truth(path: str | FsPath) -> tuple[Truth, str]:
-    """The emulator's /truth/state as analysis.truth.Truth, chunk by chunk, and the file's
-    health."""
-    scan = McapScan(path)
-    cols: dict[str, list] = {k: [] for k in ("t", "x", "y", "yaw", "u", "ws", "wt", "n", "f")}
-    log_time: list[np.ndarray] = []
-    for view in scan.chunks():
-        cid = next((c.id for c in scan.channels.values() if c.topic == "/truth/state"), None)
-        rows = _chunk_messages(view, cid)
-        if not rows:
-            continue
-        log_time.append(view.index[cid]["log_time"])
-        for k in ("t", "x", "y", "yaw", "u"):
-            cols[k] += [m[k] for m in rows]
-        cols["ws"] += [m["wheel_speeds"] for m in rows]
-        cols["wt"] += [m["wheel_torques"] for m in rows]
-        cols["n"] += [[c["normal_N"] for c in m["contacts"]] for m in rows]
-        cols["f"] += [[c["tangential_N"] for c in m["contacts"]] for m in rows]
-
-    def arr(k: str, six: bool = False) -> np.ndarray:
-        a = np.array(cols[k], dtype=float)
-        return a.reshape(-1, 6) if six else a
-
-    return Truth(
-        t=arr("t"),
-        x=arr("x"),
-        y=arr("y"),
-        yaw=arr("yaw"),
-        u=arr("u"),
-        wheel_speeds=arr("ws", True),
-        wheel_torques=arr("wt", True),
-        log_time_ns=np.concatenate(log_time) if log_time else np.zeros(0, np.int64),
-        normal=arr("n", True),
-        tangential=arr("f", True),
-        truncated=scan.health.truncated,
-    ), scan.health.describe()
+    """The emulator's /truth/state (``logs.truth.read_truth``, numpy over the fixed layout)
+    and the file's health."""
+    truth, health = logs_truth.read_truth(path)
+    return truth, health.describe()
 
 
 def reference_path(reference: list[tuple[float, float, float]]) -> paths.Path | None:
@@ -221,24 +215,20 @@ def bus_figures(st: DriverStats, bitrate: int = BITRATE) -> dict[str, Any]:
     over the loop (as `sim` measures it) and per BIN_S bin."""
     tpdo_dlc = _tpdo_dlc()
     per_node: dict[str, Counter] = {}
-    by_bin: Counter = Counter()
     decode_errors = 0
     lo, hi = (
         (st.tick_wall_ns[0] / 1e9 / BIN_S, st.tick_wall_ns[-1] / 1e9 / BIN_S)
         if st.tick_wall_ns
         else (-math.inf, math.inf)
     )
-    loop_bits = 0
-    for (b, d, cid, dlc), n in st.frames.items():
+    for (d, cid, dlc), n in st.frames.items():
         fn, node = classify(cid)
         key = node_name(node) if node is not None else fn
         per_node.setdefault(key, Counter())[f"{fn} {d}"] += n
-        bits = frame_bits_worst(min(dlc, 8)) * n
-        by_bin[b] += bits
-        if lo <= b <= hi:
-            loop_bits += bits
         if d == "rx" and cid in tpdo_dlc and dlc != tpdo_dlc[cid]:
             decode_errors += n
+    by_bin = st.bin_bits
+    loop_bits = sum(bits for b, bits in by_bin.items() if lo <= b <= hi)
     bins = sorted(by_bin)
     t0 = bins[0] if bins else 0
     wall = (hi - lo + 1) * BIN_S if st.tick_wall_ns else 0.0
@@ -355,7 +345,7 @@ def file_info(path: str | FsPath) -> dict[str, Any]:
     }
     if st is not None:
         seen: Counter = Counter()
-        for (_, _, cid, _), n in st.frames.items():
+        for (_, cid, _), n in st.frames.items():
             _, node = classify(cid)
             if node is not None:
                 seen[node] += n

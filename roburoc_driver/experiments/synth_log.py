@@ -10,8 +10,7 @@ import math
 from pathlib import Path
 
 from roburoc_driver.logs.driver_log import DriverLog
-from roburoc_driver.logs.mcap_log import McapLog
-from roburoc_driver.logs.truth import EMULATOR_EVENT_SCHEMA, TRUTH_SCHEMA
+from roburoc_driver.logs.truth import Contact, EmulatorEvent, TruthLog, TruthState
 from roburoc_driver.protocol.nodes import DRIVE_IDS, NODES
 from roburoc_driver.protocol.pdo import pdo_layouts
 
@@ -160,6 +159,7 @@ def synth_run(
         for direction, cob, data in _tick_frames(k, rate_hz):
             log.frame(direction, cob, data, wall)
             wall += 20e-6
+        log.flush_frames()  # one /can/frames message per tick, as DriverLog.tick does
         _tick(log, k, k * T, speed, int((t0 + k * T) * 1e9))
     log.event(ticks * T, "done", "path complete")
     log.close()
@@ -169,29 +169,25 @@ def synth_run(
 
 
 def _truth(path: Path, seconds: float, speed: float, t0: float) -> None:
-    log = McapLog(path, profile="roburoc-emulator")
-    log.channel("/truth/state", "roburoc.TruthState", TRUTH_SCHEMA)
-    log.channel("/truth/events", "roburoc.EmulatorEvent", EMULATOR_EVENT_SCHEMA)
-    log.write("/truth/events", {"t": 0.0, "kind": "boot", "text": "synthetic"}, int(t0 * 1e9))
+    log = TruthLog(path)
+    log.event(EmulatorEvent(0.0, "boot", "synthetic"), int(t0 * 1e9))
     for i in range(int(seconds * TRUTH_HZ)):
         t = i / TRUTH_HZ
-        y = 0.01 * math.sin(t)
-        contacts = [{"normal_N": 230.0, "tangential_N": 20.0 + (j % 2)} for j in range(6)]
-        msg = {
-            "t": t,
-            "x": speed * t,
-            "y": y,
-            "z": 0.23,
-            "roll": 0.0,
-            "pitch": 0.0,
-            "yaw": 0.01 * math.cos(t),
-            "u": speed,
-            "wheel_speeds": [speed / 0.234] * 6,
-            "wheel_torques": [1.5 + 0.1 * (i % 2)] * 6,
-            "pitch_joints": [0.0, 0.0],
-            "roll_joints": [0.0, 0.0],
-            "coupling_torque": 0.0,
-            "contacts": contacts,
-        }
-        log.write("/truth/state", msg, int((t0 + t) * 1e9))
+        state = TruthState(
+            t=t,
+            x=speed * t,
+            y=0.01 * math.sin(t),
+            z=0.23,
+            roll=0.0,
+            pitch=0.0,
+            yaw=0.01 * math.cos(t),
+            u=speed,
+            wheel_speeds=(speed / 0.234,) * 6,
+            wheel_torques=(1.5 + 0.1 * (i % 2),) * 6,
+            pitch_joints=(0.0, 0.0),
+            coupling_torque=0.0,
+            roll_joints=(0.0, 0.0),
+            contacts=tuple(Contact(230.0, 20.0 + (j % 2)) for j in range(6)),
+        )
+        log.state(state, int((t0 + t) * 1e9))
     log.close()

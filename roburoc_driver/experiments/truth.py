@@ -5,12 +5,68 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from roburoc_driver.logs.truth import Truth, load_truth
 from roburoc_driver.planning.paths import Path
 
-__all__ = ["Truth", "load_truth", "tracking_metrics"]
+__all__ = ["Truth", "load_truth", "project_all", "tracking_metrics"]
+
+
+@numba.njit(cache=True)
+def _project_all(xy, sa, heading, xs, ys, window):  # pragma: no cover - compiled
+    """``Path.project`` of every sample in turn, each hinted by the previous (clamped) s:
+    the same steps, compiled."""
+    n = len(sa)
+    out_s = np.empty(len(xs))
+    out_lat = np.empty(len(xs))
+    hint = 0.0
+    for k in range(len(xs)):
+        x, y = xs[k], ys[k]
+        lo = np.searchsorted(sa, hint - window)
+        hi = min(np.searchsorted(sa, hint + window) + 1, n)
+        best, i = np.inf, lo
+        for m in range(lo, hi):
+            d2 = (xy[m, 0] - x) ** 2 + (xy[m, 1] - y) ** 2
+            if d2 < best:
+                best, i = d2, m
+        j = min(i, n - 2)
+        ax, ay = xy[j, 0], xy[j, 1]
+        bx, by = xy[j + 1, 0], xy[j + 1, 1]
+        abx, aby = bx - ax, by - ay
+        f = ((x - ax) * abx + (y - ay) * aby) / max(abx * abx + aby * aby, 1e-12)
+        f = min(max(f, 0.0), 1.0)
+        px, py = ax + f * abx, ay + f * aby
+        s = sa[j] + f * (sa[j + 1] - sa[j])
+        h = heading[j]
+        lat = -(x - px) * math.sin(h) + (y - py) * math.cos(h)
+        if j == n - 2 and f >= 1.0:
+            s += (x - bx) * math.cos(h) + (y - by) * math.sin(h)
+        hint = min(max(s, 0.0), sa[n - 1])
+        out_s[k], out_lat[k] = hint, lat
+    return out_s, out_lat
+
+
+def project_all(path: Path, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(s clamped to the path, signed lateral error) of every sample, as a loop of
+    ``path.project`` hinted by the previous sample would give them."""
+    if len(x) == 0:
+        return np.zeros(0), np.zeros(0)
+    return _project_all(
+        np.ascontiguousarray(path.xy, dtype=np.float64),
+        np.ascontiguousarray(path.s, dtype=np.float64),
+        np.ascontiguousarray(path.heading, dtype=np.float64),
+        np.ascontiguousarray(x, dtype=np.float64),
+        np.ascontiguousarray(y, dtype=np.float64),
+        2.0,
+    )
+
+
+def path_heading(path: Path, s: np.ndarray) -> np.ndarray:
+    """``path.point(s)[2]`` for every s (the last heading beyond the end)."""
+    i = np.minimum(np.searchsorted(path.s, np.maximum(s, 0.0), side="right") - 1, len(path.s) - 2)
+    return np.where(s >= path.length, path.heading[-1], path.heading[np.maximum(i, 0)])
 
 
 def tracking_metrics(truth: Truth, path: Path) -> dict[str, float]:
@@ -34,17 +90,13 @@ def tracking_metrics(truth: Truth, path: Path) -> dict[str, float]:
     out["final_x_m"], out["final_y_m"] = float(truth.x[-1]), float(truth.y[-1])
     ex, ey = path.xy[-1]
     out["goal_distance_m"] = float(math.hypot(truth.x[-1] - ex, truth.y[-1] - ey))
-    lat, head = [], []
-    s = 0.0
-    for x, y, yaw, u in zip(truth.x, truth.y, truth.yaw, truth.u, strict=True):
-        s, e = path.project(float(x), float(y), s)
-        s = min(max(s, 0.0), path.length)
-        if abs(u) > 0.05:
-            lat.append(e)
-            d = yaw - path.point(s)[2]
-            head.append(math.atan2(math.sin(d), math.cos(d)))
-    if lat:
-        lat_a = np.abs(np.array(lat))
+    s_along, lat_all = project_all(path, truth.x, truth.y)
+    moving = np.abs(truth.u) > 0.05
+    lat = lat_all[moving]
+    d = truth.yaw[moving] - path_heading(path, s_along[moving])
+    head = np.arctan2(np.sin(d), np.cos(d))
+    if len(lat):
+        lat_a = np.abs(lat)
         out["lateral_error_rms_m"] = float(np.sqrt(np.mean(lat_a**2)))
         out["lateral_error_max_m"] = float(lat_a.max())
         out["heading_error_rms_rad"] = float(np.sqrt(np.mean(np.square(head))))

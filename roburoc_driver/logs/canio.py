@@ -9,8 +9,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import can
+import numpy as np
 
 from roburoc_driver.errors import ConfigError
+from roburoc_driver.logs import canframes
 from roburoc_driver.logs.inspect import McapScan, iter_messages
 
 WRITERS: dict[str, type] = {
@@ -41,10 +43,27 @@ class Frame:
 
 
 def iter_frames(scan: McapScan, sides: set[str] | None = None) -> Iterator[Frame]:
-    """The frames in recorded order (one side or both), streamed."""
-    for _, _, m in iter_messages(scan, {"/can/frames"}):
-        if sides is None or m["dir"] in sides:
-            yield Frame(m["t"], m["dir"], m["id"], bytes.fromhex(m["data"]))
+    """The frames in recorded order (one side or both), streamed chunk by chunk (each
+    ``roburoc.CanFrames`` message holds one tick's frames, ``logs/canframes.py``)."""
+    for view in scan.chunks():
+        cid = next((c.id for c in scan.channels.values() if c.topic == "/can/frames"), None)
+        if cid is None or cid not in view.index:
+            continue
+        offsets = view.index[cid]["offset"]
+        order = np.argsort(offsets, kind="stable")
+        payloads = list(view.payloads(cid))
+        a = canframes.decode(payloads[i][1] for i in order.tolist())
+        for t, d, can_id, dlc, data in zip(
+            a["t"].tolist(),
+            a["dir"].tolist(),
+            a["id"].tolist(),
+            a["dlc"].tolist(),
+            a["data"],
+            strict=True,
+        ):
+            direction = canframes.DIRS[d]
+            if sides is None or direction in sides:
+                yield Frame(t, direction, can_id, bytes(data[:dlc]))
 
 
 def format_of(out: str | Path, fmt: str | None) -> str:

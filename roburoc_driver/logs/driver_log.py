@@ -1,17 +1,21 @@
-"""The driver's MCAP: every frame in and out, device states, estimate, reference, command,
-loop timing, events, and the pose in Foxglove's well-known schemas."""
+"""The driver's MCAP: every frame in and out (one compact ``roburoc.CanFrames`` message per
+tick, ``logs/canframes.py``), device states, estimate, reference, command, loop timing,
+events (JSON with a JSON Schema), and the pose, frame transforms, scene, joint states and
+log lines in the Foxglove SDK's well-known schemas (protobuf)."""
 
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
 from roburoc_driver.devices.proxies import Snapshot
-from roburoc_driver.logs import schemas as S
-from roburoc_driver.logs.mcap_log import McapLog, read_messages
+from roburoc_driver.logs import canframes
+from roburoc_driver.logs import foxglove_msgs as fx
+from roburoc_driver.logs.mcap_log import McapLog, Sink, read_messages
 from roburoc_driver.logs.schemas import BOOL, INT, NUM, NUM_OR_NULL, STR, nums, obj
 from roburoc_driver.protocol.nodes import BUMPER_IDS, INCLINOMETER_IDS, ULTRASONIC_IDS
 from roburoc_driver.vocabulary import Command, Estimate, Reference
@@ -20,13 +24,6 @@ _ESTIMATE_FIELDS = tuple(f.name for f in fields(Estimate))
 _REFERENCE_FIELDS = tuple(f.name for f in fields(Reference))
 
 # --- the records: schema and JSON side by side, in topic order ---------------------------------
-
-FRAME_SCHEMA = obj({"t": NUM, "dir": {"enum": ["rx", "tx"]}, "id": INT, "dlc": INT, "data": STR})
-
-
-def frame_json(direction: str, can_id: int, data: bytes, t: float) -> dict[str, Any]:
-    return {"t": t, "dir": direction, "id": can_id, "dlc": len(data), "data": data.hex()}
-
 
 DEVICES_SCHEMA = obj(
     {
@@ -196,7 +193,6 @@ def event_json(t: float, kind: str, text: str, node: str | None) -> dict[str, An
 
 
 TOPICS = {
-    "/can/frames": ("roburoc.CanFrame", FRAME_SCHEMA),
     "/driver/devices": ("roburoc.Devices", DEVICES_SCHEMA),
     "/driver/estimate": ("roburoc.Estimate", ESTIMATE_SCHEMA),
     "/driver/filter": ("roburoc.Filter", FILTER_SCHEMA),
@@ -204,34 +200,65 @@ TOPICS = {
     "/driver/command": ("roburoc.Command", COMMAND_SCHEMA),
     "/driver/timing": ("roburoc.LoopTiming", TIMING_SCHEMA),
     "/driver/events": ("roburoc.Event", EVENT_SCHEMA),
-    "/driver/pose": ("foxglove.PoseInFrame", S.FOXGLOVE_POSE_IN_FRAME),
-    "/tf": ("foxglove.FrameTransform", S.FOXGLOVE_FRAME_TRANSFORM),
 }
-
-
-def _quat(roll: float, pitch: float, yaw: float) -> dict[str, float]:
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return {
-        "x": sr * cp * cy - cr * sp * sy,
-        "y": cr * sp * cy + sr * cp * sy,
-        "z": cr * cp * sy - sr * sp * cy,
-        "w": cr * cp * cy + sr * sp * sy,
-    }
+PROTO_TOPICS = {
+    "/can/frames": (canframes.SCHEMA_NAME, canframes.SCHEMA),
+    "/driver/pose": fx.POSE,
+    "/tf": fx.TRANSFORMS,
+    "/driver/joints": fx.JOINTS,
+    "/driver/scene": fx.SCENE,
+    "/driver/log": fx.LOG,
+}
+WHEEL_JOINTS = ("wheel_FL", "wheel_FR", "wheel_ML", "wheel_MR", "wheel_RL", "wheel_RR")
+SCENE_EVERY_S = 1.0  # the scene again, for a live viewer that connects later
+MAX_PENDING_FRAMES = 1000  # a batch of frames goes out at the latest then (boot: SDO traffic)
 
 
 class DriverLog:
-    def __init__(self, path: str | Path) -> None:
-        self.log = McapLog(path, profile="roburoc-driver")
+    """The driver's MCAP writer (and its live view, when ``live`` is given).  ``scene``
+    (entities of ``fx.robot_scene``) and ``geometry`` (for the module frames) are optional:
+    without them the 3D topics carry the pose only."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        live: Sink | None = None,
+        scene: list | None = None,
+        geometry: Any = None,
+    ) -> None:
+        self.log = McapLog(path, profile="roburoc-driver", live=live)
         for topic, (name, schema) in TOPICS.items():
             self.log.channel(topic, name, schema)
+        for topic, (name, fds) in PROTO_TOPICS.items():
+            self.log.proto_channel(topic, name, fds)
+        self._frames: list[tuple[str, int, bytes, float]] = []
+        self._frames_lock = threading.Lock()
+        self._scene = fx.scene_update(scene) if scene else None
+        self._scene_t = -math.inf
+        self._geometry = geometry
 
     def frame(self, direction: str, can_id: int, data: bytes, t: float) -> None:
-        self.log.write("/can/frames", frame_json(direction, can_id, data, t), int(t * 1e9))
+        """Called by the bus threads for every frame; they go out once per tick."""
+        with self._frames_lock:
+            self._frames.append((direction, can_id, bytes(data), t))
+            full = len(self._frames) >= MAX_PENDING_FRAMES
+        if full:
+            self.flush_frames()
+
+    def flush_frames(self) -> None:
+        with self._frames_lock:
+            batch, self._frames = self._frames, []
+        if batch:
+            self.log.write_bytes("/can/frames", canframes.encode(batch), int(batch[0][3] * 1e9))
 
     def event(self, t: float, kind: str, text: str, node: str | None = None) -> None:
-        self.log.write("/driver/events", event_json(t, kind, text, node))
+        self.flush_frames()
+        now = time.time_ns()
+        self.log.write("/driver/events", event_json(t, kind, text, node), now)
+        level = "error" if kind in ("emcy", "safe-stop") else "info"
+        who = f"{node}: " if node else ""
+        self.log.write_bytes("/driver/log", fx.log_line(now, level, kind, who + text), now)
 
     def tick(
         self,
@@ -242,6 +269,7 @@ class DriverLog:
         cmd: Command,
         timing: dict,
     ) -> None:
+        self.flush_frames()
         now = time.time_ns()
         w = self.log.write
         w("/driver/devices", devices_json(snap, t), now)
@@ -250,28 +278,30 @@ class DriverLog:
             w("/driver/reference", reference_json(t, ref), now)
         w("/driver/command", command_json(t, cmd), now)
         w("/driver/timing", timing, now)
-        stamp = {"sec": now // 1_000_000_000, "nsec": now % 1_000_000_000}
-        q = _quat(est.roll[1], est.pitch[1], est.yaw)
-        pos = {"x": est.x, "y": est.y, "z": 0.0}
-        w(
-            "/driver/pose",
-            {"timestamp": stamp, "frame_id": "odom", "pose": {"position": pos, "orientation": q}},
-            now,
-        )
-        w(
-            "/tf",
-            {
-                "timestamp": stamp,
-                "parent_frame_id": "odom",
-                "child_frame_id": "base_link",
-                "translation": pos,
-                "rotation": q,
-            },
-            now,
-        )
+        self._foxglove(t, now, est)
+
+    def _foxglove(self, t: float, now: int, est: Estimate) -> None:
+        wb = self.log.write_bytes
+        p, rpy = (est.x, est.y, 0.0), (est.roll[1], est.pitch[1], est.yaw)
+        wb("/driver/pose", fx.pose_in_frame(now, "odom", p, rpy), now)
+        links = [("odom", "base_link", p, rpy)]
+        if self._geometry is not None:
+            links += fx.robot_links(self._geometry, est.joint_pitch)
+        wb("/tf", fx.frame_transforms(now, links), now)
+        joints = [
+            (n, None, v, e)
+            for n, v, e in zip(WHEEL_JOINTS, est.wheel_speeds, est.wheel_torques, strict=True)
+        ]
+        joints += [("pitch_front", est.joint_pitch[0], None, 0.0)]
+        joints += [("pitch_rear", est.joint_pitch[1], None, 0.0)]
+        wb("/driver/joints", fx.joint_states(now, joints), now)
+        if self._scene is not None and t - self._scene_t >= SCENE_EVERY_S:
+            self._scene_t = t
+            wb("/driver/scene", self._scene, now)
 
     def filter(self, t: float, fusion: Any) -> None:
         self.log.write("/driver/filter", filter_json(t, fusion))
 
     def close(self) -> None:
+        self.flush_frames()
         self.log.close()

@@ -1,7 +1,9 @@
 """Streaming MCAP reading for `roburoc log`: one pass, chunk by chunk, decoding only the
 topics asked for, with the file's health (footer, summary, a cut-short tail).
 
-Top-level records are parsed with the ``mcap`` package's own record classes. Inside a
+Top-level records are parsed with the ``mcap`` package's own record classes; each channel's
+messages are decoded with its own schema (``logs/proto.py``: JSON, or protobuf through the
+FileDescriptorSet the writer stored, the Foxglove SDK's for its well-known schemas). Inside a
 chunk, messages are found through the chunk's MessageIndex records (read with numpy), so a
 topic nobody asked for is counted but never decoded; a chunk without an index (another
 writer, or the last chunk of a killed writer) is walked record by record.
@@ -24,6 +26,7 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Footer, Header, Schema, Statistics
 
 from roburoc_driver.errors import ConfigError
+from roburoc_driver.logs.proto import Decoder, decoder
 
 MAGIC = b"\x89MCAP0\r\n"
 _MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, log, publish time
@@ -36,7 +39,9 @@ class ChannelInfo:
     id: int
     topic: str
     schema_name: str
-    schema: dict[str, Any] | None
+    schema: dict[str, Any] | None  # the JSON Schema of a JSON channel
+    encoding: str = "json"
+    decode: Decoder = json.loads
     count: int = 0
 
 
@@ -81,7 +86,7 @@ class ChunkView:
     index: dict[int, np.ndarray] = field(default_factory=dict)  # channel -> _INDEX_DTYPE
 
     def payloads(self, channel_id: int) -> Iterator[tuple[int, bytes]]:
-        """(log_time, JSON bytes) of one channel's messages, in log-time order."""
+        """(log_time, message bytes) of one channel's messages, in log-time order."""
         entries = self.index.get(channel_id)
         if entries is None:
             return
@@ -89,6 +94,36 @@ class ChunkView:
         for log_time, off in entries.tolist():
             length = unpack(data, off)[1]
             yield log_time, data[off + 31 : off + 9 + length]
+
+    def spans(self, channel_id: int) -> tuple[np.ndarray, np.ndarray]:
+        """(start, length) of each payload of one channel, in file order, with numpy."""
+        entries = self.index.get(channel_id)
+        if entries is None or not len(entries):
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        off = np.sort(entries["offset"].astype(np.int64))
+        raw = np.frombuffer(self.data, np.uint8)
+        rec_len = raw[off[:, None] + np.arange(1, 9)].copy().view("<u8")[:, 0].astype(np.int64)
+        return off + 31, rec_len - 22
+
+    def joined(self, channel_id: int, sep: bytes = b"", skip: np.ndarray | None = None) -> bytes:
+        """One channel's payloads back to back (``sep`` between them; the first ``skip[i]``
+        bytes of payload i left out), gathered by numpy in one pass."""
+        start, length = self.spans(channel_id)
+        if skip is not None:
+            start, length = start + skip, length - skip
+        if not len(start):
+            return b""
+        k = len(sep)
+        dst0 = np.concatenate([[0], np.cumsum(length + k)[:-1]])
+        total = int(length.sum()) + k * (len(length) - 1)
+        out = np.empty(total + k, np.uint8)
+        if k:
+            out[(dst0 + length)[:, None] + np.arange(k)] = np.frombuffer(sep, np.uint8)
+        n = int(length.sum())
+        rel = np.arange(n) - np.repeat(np.cumsum(length) - length, length)
+        raw = np.frombuffer(self.data, np.uint8)
+        out[np.repeat(dst0, length) + rel] = raw[np.repeat(start, length) + rel]
+        return out[:total].tobytes()
 
 
 def _decompress(chunk: Chunk) -> bytes:
@@ -143,7 +178,10 @@ class McapScan:
                 schema = json.loads(s.data)
             except ValueError:
                 schema = None
-        self.channels[c.id] = ChannelInfo(c.id, c.topic, s.name if s else "", schema)
+        dec = decoder(c.message_encoding, s.name if s else "", s.data if s else b"")
+        self.channels[c.id] = ChannelInfo(
+            c.id, c.topic, s.name if s else "", schema, c.message_encoding, dec
+        )
 
     def _read_record(self) -> tuple[int, bytes] | None:
         head = self._f.read(9)
@@ -265,7 +303,8 @@ def iter_messages(
         data, unpack = view.data, _MSG_HEAD.unpack_from
         for off, cid, log_time in rows:
             length = unpack(data, off)[1]
-            yield scan.channels[cid].topic, log_time, json.loads(data[off + 31 : off + 9 + length])
+            ch = scan.channels[cid]
+            yield ch.topic, log_time, ch.decode(data[off + 31 : off + 9 + length])
 
 
 def run_files(target: str | Path) -> tuple[Path | None, Path | None]:

@@ -1,4 +1,7 @@
-"""MCAP logs written with the ``mcap`` package, JSON messages with a JSON Schema per channel.
+"""MCAP logs written with the ``mcap`` package: JSON messages with a JSON Schema, or protobuf
+messages with their FileDescriptorSet (the Foxglove SDK's well-known schemas, the project's
+compact records), one schema per channel.  A live sink (``logs/live.py``) may get every
+message too, already encoded.
 
 Chunks are flushed to disk at least every ``flush_s`` seconds so that a SIGKILL loses at most
 about that much; :func:`read_messages` recovers what a killed writer left.
@@ -13,13 +16,25 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from mcap.exceptions import McapError
+from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from roburoc_driver.errors import ConfigError
+from roburoc_driver.logs.proto import decoder
+
+
+class Sink(Protocol):
+    """Where else the messages go (the live view); must never block the caller."""
+
+    def add_channel(
+        self, topic: str, schema_name: str, schema_encoding: str, schema: bytes, encoding: str
+    ) -> None: ...
+
+    def log(self, topic: str, data: bytes, log_time_ns: int) -> None: ...
 
 
 def _finite(obj: Any) -> Any:
@@ -35,7 +50,14 @@ def _finite(obj: Any) -> Any:
 class McapLog:
     """Thread-safe JSON MCAP writer."""
 
-    def __init__(self, path: str | Path, *, profile: str = "", flush_s: float = 0.5) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        profile: str = "",
+        flush_s: float = 0.5,
+        live: Sink | None = None,
+    ) -> None:
         self.path = Path(path)
         try:
             self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
@@ -48,25 +70,40 @@ class McapLog:
         self._flush_s = flush_s
         self._last_flush = time.monotonic()
         self._closed = False
+        self.live = live
         self.count = 0
 
     def channel(self, topic: str, schema_name: str, schema: dict[str, Any]) -> int:
+        """A JSON channel with its JSON Schema."""
+        return self._register(topic, schema_name, "jsonschema", json.dumps(schema).encode(), "json")
+
+    def proto_channel(self, topic: str, schema_name: str, descriptor_set: bytes) -> int:
+        """A protobuf channel: ``schema_name`` in the FileDescriptorSet ``descriptor_set``."""
+        return self._register(topic, schema_name, "protobuf", descriptor_set, "protobuf")
+
+    def _register(self, topic: str, name: str, schema_enc: str, data: bytes, enc: str) -> int:
         with self._lock:
             if topic in self._channels:
                 return self._channels[topic]
-            sid = self._writer.register_schema(
-                name=schema_name, encoding="jsonschema", data=json.dumps(schema).encode()
-            )
-            cid = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+            sid = self._writer.register_schema(name=name, encoding=schema_enc, data=data)
+            cid = self._writer.register_channel(topic=topic, message_encoding=enc, schema_id=sid)
             self._channels[topic] = cid
-            return cid
+        if self.live is not None:
+            self.live.add_channel(topic, name, schema_enc, data, enc)
+        return cid
 
     def write(self, topic: str, message: dict[str, Any], log_time_ns: int | None = None) -> None:
         try:
             data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
         except ValueError:  # JSON has no inf/NaN: they are logged as null ("not available")
             data = json.dumps(_finite(message), separators=(",", ":"), allow_nan=False).encode()
+        self.write_bytes(topic, data, log_time_ns)
+
+    def write_bytes(self, topic: str, data: bytes, log_time_ns: int | None = None) -> None:
+        """One message already encoded for its channel."""
         t = time.time_ns() if log_time_ns is None else log_time_ns
+        if self.live is not None:
+            self.live.log(topic, data, t)
         with self._lock:
             if self._closed:
                 return
@@ -110,17 +147,22 @@ def read_messages(
     except OSError as exc:
         raise ConfigError(f"cannot read log {p}: {exc.strerror}") from None
     with f:
-        channels: dict[int, str] = {}
+        channels: dict[int, tuple[str, Any]] = {}
+        schemas: dict[int, Schema] = {}
         try:
-            from mcap.records import Channel, Message
-
             for record in StreamReader(f, skip_magic=False).records:
-                if isinstance(record, Channel):
-                    channels[record.id] = record.topic
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    s = schemas.get(record.schema_id)
+                    dec = decoder(
+                        record.message_encoding, s.name if s else "", s.data if s else b""
+                    )
+                    channels[record.id] = (record.topic, dec)
                 elif isinstance(record, Message):
-                    topic = channels.get(record.channel_id, "")
-                    if topics is None or topic in topics:
-                        yield topic, record.log_time, json.loads(record.data)
+                    topic, dec = channels.get(record.channel_id, ("", None))
+                    if dec is not None and (topics is None or topic in topics):
+                        yield topic, record.log_time, dec(record.data)
         except (McapError, EOFError, ValueError, struct.error) as exc:
             if result is not None:
                 result.truncated = True

@@ -3,42 +3,82 @@
 ``/truth/state`` (:class:`TruthState`, written every ``physics.truth_decimation`` physics
 steps) and ``/truth/events`` (:class:`EmulatorEvent`).  Log time: simulated time in
 lockstep, wall time in realtime.  docs/topics.md documents the fields.
+
+``roburoc.TruthState`` is protobuf written with every field present, so each message has
+the same 337 bytes and a chunk's messages are read by numpy in one call
+(:data:`STATE_DTYPE`); any protobuf reader decodes it with the schema in the file.  The
+true pose also goes out in the Foxglove SDK's schemas (``/truth/pose``, ``/truth/tf``:
+frame ``world`` -> ``truth``) so Foxglove shows it beside the driver's estimate.
 """
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 from pathlib import Path as FsPath
 from typing import Any
 
 import numpy as np
 
-from roburoc_driver.logs.mcap_log import LogReadResult, McapLog, read_messages
-from roburoc_driver.logs.schemas import NUM, STR, nums, obj
+from roburoc_driver.logs import foxglove_msgs as fx
+from roburoc_driver.logs.inspect import Health, McapScan
+from roburoc_driver.logs.mcap_log import McapLog, Sink
+from roburoc_driver.logs.proto import file_descriptor_set
+from roburoc_driver.logs.schemas import NUM, STR, obj
 
 TOPIC = "/truth/state"
 EVENTS_TOPIC = "/truth/events"
+POSE_TOPIC = "/truth/pose"
+TF_TOPIC = "/truth/tf"
+LOG_TOPIC = "/truth/log"
 
-CONTACT = obj({"normal_N": NUM, "tangential_N": NUM})
-
-TRUTH_SCHEMA = obj(
+# (field, protobuf number, how many doubles: 1 = a scalar, n = a packed repeated field)
+_SCALARS = ("t", "x", "y", "z", "roll", "pitch", "yaw", "u")
+_LAYOUT = [(k, i + 1, 1) for i, k in enumerate(_SCALARS)] + [
+    ("wheel_speeds", 9, 6),
+    ("wheel_torques", 10, 6),
+    ("pitch_joints", 11, 2),
+    ("roll_joints", 12, 2),
+    ("coupling_torque", 13, 1),
+]
+_CONTACTS_FIELD = 14
+STATE_SCHEMA_NAME = "roburoc.TruthState"
+STATE_SCHEMA = file_descriptor_set(
+    "roburoc",
     {
-        "t": NUM,
-        "x": NUM,
-        "y": NUM,
-        "z": NUM,
-        "roll": NUM,
-        "pitch": NUM,
-        "yaw": NUM,
-        "u": NUM,
-        "wheel_speeds": nums(6),
-        "wheel_torques": nums(6),
-        "pitch_joints": nums(2),
-        "roll_joints": nums(2),
-        "coupling_torque": NUM,
-        "contacts": {"type": "array", "items": CONTACT, "minItems": 6, "maxItems": 6},
-    }
+        "Contact": [("normal_N", 1, "double", False), ("tangential_N", 2, "double", False)],
+        "TruthState": [(k, n, "double", c > 1) for k, n, c in _LAYOUT]
+        + [("contacts", _CONTACTS_FIELD, "Contact", True)],
+    },
+    "TruthState",
 )
+
+
+def _state_struct() -> tuple[struct.Struct, np.dtype]:
+    """The one wire layout: a struct to write it, a numpy dtype (offsets) to read it.  A
+    scalar is tag + 8 bytes; a packed field tag + length + 8 n; a contact tag + length +
+    (tag + 8) x 2."""
+    fmt, names, formats, offsets, off = "<", [], [], [], 0
+    for k, _, c in _LAYOUT:
+        head = 1 if c == 1 else 2
+        fmt += "Bd" if c == 1 else f"BB{c}d"
+        names.append(k)
+        formats.append("<f8" if c == 1 else ("<f8", c))
+        offsets.append(off + head)
+        off += head + 8 * c
+    for j in range(6):
+        fmt += "BBBdBd"
+        names += [f"normal_N{j}", f"tangential_N{j}"]
+        formats += ["<f8", "<f8"]
+        offsets += [off + 3, off + 12]
+        off += 20
+    dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": off})
+    return struct.Struct(fmt), dtype
+
+
+_STATE, STATE_DTYPE = _state_struct()
+_HEADS = [((n << 3) | (1 if c == 1 else 2), 8 * c) for _, n, c in _LAYOUT]
+_CONTACT_HEAD = ((_CONTACTS_FIELD << 3) | 2, 18, 0x09)
 EMULATOR_EVENT_SCHEMA = obj({"t": NUM, "kind": STR, "text": STR})
 
 
@@ -67,21 +107,26 @@ class TruthState:
     roll_joints: tuple[float, float]
     contacts: tuple[Contact, ...]  # per wheel, FL..RR
 
+    def encode(self) -> bytes:
+        """One roburoc.TruthState message, every field present (the fixed layout)."""
+        vals: list[float | int] = []
+        for (tag, size), (k, _, c) in zip(_HEADS, _LAYOUT, strict=True):
+            v = getattr(self, k)
+            vals += [tag, float(v)] if c == 1 else [tag, size, *map(float, v)]
+        tag, size, t1 = _CONTACT_HEAD
+        for ct in self.contacts:
+            vals += [tag, size, t1, float(ct.normal_N), 0x11, float(ct.tangential_N)]
+        return _STATE.pack(*vals)
+
     def to_json(self) -> dict[str, Any]:
+        """The readable record (what a protobuf reader gives back)."""
         return {
-            "t": self.t,
-            "x": self.x,
-            "y": self.y,
-            "z": self.z,
-            "roll": self.roll,
-            "pitch": self.pitch,
-            "yaw": self.yaw,
-            "u": self.u,
+            **{k: getattr(self, k) for k in _SCALARS},
             "wheel_speeds": list(self.wheel_speeds),
             "wheel_torques": list(self.wheel_torques),
             "pitch_joints": list(self.pitch_joints),
-            "coupling_torque": self.coupling_torque,
             "roll_joints": list(self.roll_joints),
+            "coupling_torque": self.coupling_torque,
             "contacts": [
                 {"normal_N": c.normal_N, "tangential_N": c.tangential_N} for c in self.contacts
             ],
@@ -99,18 +144,28 @@ class EmulatorEvent:
 
 
 class TruthLog:
-    """Writer of the emulator's MCAP."""
+    """Writer of the emulator's MCAP (and of its live view, when one is given)."""
 
-    def __init__(self, path: str | FsPath) -> None:
-        self.log = McapLog(path, profile="roburoc-emulator")
-        self.log.channel(TOPIC, "roburoc.TruthState", TRUTH_SCHEMA)
+    def __init__(self, path: str | FsPath, live: Sink | None = None) -> None:
+        self.log = McapLog(path, profile="roburoc-emulator", live=live)
+        self.log.proto_channel(TOPIC, STATE_SCHEMA_NAME, STATE_SCHEMA)
         self.log.channel(EVENTS_TOPIC, "roburoc.EmulatorEvent", EMULATOR_EVENT_SCHEMA)
+        self.log.proto_channel(POSE_TOPIC, *fx.POSE)
+        self.log.proto_channel(TF_TOPIC, *fx.TRANSFORMS)
+        self.log.proto_channel(LOG_TOPIC, *fx.LOG)
 
     def state(self, state: TruthState, log_time_ns: int) -> None:
-        self.log.write(TOPIC, state.to_json(), log_time_ns)
+        w = self.log.write_bytes
+        w(TOPIC, state.encode(), log_time_ns)
+        p, rpy = (state.x, state.y, state.z), (state.roll, state.pitch, state.yaw)
+        w(POSE_TOPIC, fx.pose_in_frame(log_time_ns, "world", p, rpy), log_time_ns)
+        w(TF_TOPIC, fx.frame_transforms(log_time_ns, [("world", "truth", p, rpy)]), log_time_ns)
 
     def event(self, event: EmulatorEvent, log_time_ns: int) -> None:
         self.log.write(EVENTS_TOPIC, event.to_json(), log_time_ns)
+        level = "error" if event.kind == "fault" else "info"
+        line = fx.log_line(log_time_ns, level, "emulator", f"{event.kind}: {event.text}")
+        self.log.write_bytes(LOG_TOPIC, line, log_time_ns)
 
     def close(self) -> None:
         self.log.close()
@@ -132,25 +187,60 @@ class Truth:
     truncated: bool
 
 
-def load_truth(path: str | FsPath) -> Truth:
-    res = LogReadResult()
-    rows = [(lt, m) for _, lt, m in read_messages(path, {TOPIC}, res)]
+def _chunk_states(data: bytes, offsets: np.ndarray) -> np.ndarray:
+    """The /truth/state messages at ``offsets`` of one chunk as STATE_DTYPE rows (numpy
+    gathers their bytes); a message of another length (another writer) is decoded through
+    the protobuf schema and re-laid out."""
+    raw = np.frombuffer(data, np.uint8)
+    size = STATE_DTYPE.itemsize
+    lengths = raw[offsets[:, None] + np.arange(1, 9)].copy().view("<u8")[:, 0]
+    if len(offsets) and np.all(lengths == size + 22):
+        return raw[offsets[:, None] + (31 + np.arange(size))].copy().view(STATE_DTYPE)[:, 0]
+    from roburoc_driver.logs.proto import decoder
 
-    def col(key: str) -> np.ndarray:
-        return np.array([m[key] for _, m in rows], dtype=float)
+    dec = decoder("protobuf", STATE_SCHEMA_NAME, STATE_SCHEMA)
+    rows = []
+    for off, n in zip(offsets.tolist(), lengths.tolist(), strict=True):
+        m = dec(data[off + 31 : off + 9 + n])
+        m["contacts"] = tuple(Contact(**c) for c in m["contacts"])
+        rows.append(TruthState(**m).encode())
+    return np.frombuffer(b"".join(rows), STATE_DTYPE)
 
-    return Truth(
-        t=col("t"),
-        x=col("x"),
-        y=col("y"),
-        yaw=col("yaw"),
-        u=col("u"),
-        wheel_speeds=np.array([m["wheel_speeds"] for _, m in rows], dtype=float).reshape(-1, 6),
-        wheel_torques=np.array([m["wheel_torques"] for _, m in rows], dtype=float).reshape(-1, 6),
-        log_time_ns=np.array([lt for lt, _ in rows], dtype=np.int64),
-        normal=np.array([[c["normal_N"] for c in m["contacts"]] for _, m in rows]).reshape(-1, 6),
-        tangential=np.array([[c["tangential_N"] for c in m["contacts"]] for _, m in rows]).reshape(
-            -1, 6
-        ),
-        truncated=res.truncated,
+
+def read_truth(path: str | FsPath) -> tuple[Truth, Health]:
+    """``/truth/state`` of an emulator log, chunk by chunk, and the file's health (a log cut
+    short by a kill gives what its complete chunks hold)."""
+    scan = McapScan(path)
+    parts: list[np.ndarray] = []
+    times: list[np.ndarray] = []
+    for view in scan.chunks():
+        cid = next((c.id for c in scan.channels.values() if c.topic == TOPIC), None)
+        e = view.index.get(cid) if cid is not None else None
+        if e is None or not len(e):
+            continue
+        order = np.argsort(e["offset"], kind="stable")
+        parts.append(_chunk_states(view.data, e["offset"][order].astype(np.int64)))
+        times.append(e["log_time"][order].astype(np.int64))
+    a = np.concatenate(parts) if parts else np.zeros(0, STATE_DTYPE)
+
+    def six(name: str) -> np.ndarray:
+        return np.column_stack([a[f"{name}{j}"] for j in range(6)]).reshape(-1, 6)
+
+    truth = Truth(
+        t=a["t"].copy(),
+        x=a["x"].copy(),
+        y=a["y"].copy(),
+        yaw=a["yaw"].copy(),
+        u=a["u"].copy(),
+        wheel_speeds=a["wheel_speeds"].reshape(-1, 6).copy(),
+        wheel_torques=a["wheel_torques"].reshape(-1, 6).copy(),
+        log_time_ns=np.concatenate(times) if times else np.zeros(0, np.int64),
+        normal=six("normal_N"),
+        tangential=six("tangential_N"),
+        truncated=scan.health.truncated,
     )
+    return truth, scan.health
+
+
+def load_truth(path: str | FsPath) -> Truth:
+    return read_truth(path)[0]

@@ -50,6 +50,10 @@ EMULATOR_MAY_IMPORT = (
     "roburoc_driver.logs.mcap_log",
     "roburoc_driver.logs.schemas",
     "roburoc_driver.logs.truth",
+    "roburoc_driver.logs.inspect",  # truth's reader streams the file
+    "roburoc_driver.logs.proto",  # the protobuf schemas of the records
+    "roburoc_driver.logs.foxglove_msgs",  # the true pose in the SDK's schemas
+    "roburoc_driver.logs.live",  # --live: the ground truth on a Foxglove server
     "roburoc_driver.model",
 )
 EXEMPT: set[tuple[str, str]] = set()

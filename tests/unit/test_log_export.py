@@ -11,7 +11,6 @@ from cli.main import cli
 from roburoc_driver.experiments.logexport import flatten, schema_columns
 from roburoc_driver.experiments.synth_log import synth_run
 from roburoc_driver.logs.driver_log import COMMAND_SCHEMA
-from roburoc_driver.logs.truth import TRUTH_SCHEMA
 
 
 @pytest.fixture(scope="module")
@@ -20,9 +19,6 @@ def run(tmp_path_factory):
 
 
 def test_schema_columns_flatten_fixed_arrays_and_objects():
-    names = [n for n, _ in schema_columns(TRUTH_SCHEMA)]
-    assert names[:2] == ["t", "x"]
-    assert "wheel_speeds.5" in names and "contacts.5.tangential_N" in names
     assert [n for n, _ in schema_columns(COMMAND_SCHEMA)] == [
         "t", "mode", *(f"wheels.{i}" for i in range(6)), "pump_mode", "pump_target"
     ]  # fmt: skip

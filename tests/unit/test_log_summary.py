@@ -72,7 +72,7 @@ def test_info_and_summary_json(run):
     out = CliRunner().invoke(cli, ["log", "info", "--json", str(run)])
     infos = json.loads(out.output)
     drv = infos[0]
-    assert drv["topics"]["/can/frames"]["schema"] == "roburoc.CanFrame"
+    assert drv["topics"]["/can/frames"]["schema"] == "roburoc.CanFrames"
     assert "1 drive_FL" in drv["nodes"] and not drv["truncated"]
     out = CliRunner().invoke(cli, ["log", "summary", "--json", str(run / "driver.mcap")])
     s = json.loads(out.output)

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import pytest
 
+from roburoc_driver.logs.proto import decoder
 from roburoc_driver.logs.truth import (
-    TRUTH_SCHEMA,
+    STATE_DTYPE,
+    STATE_SCHEMA,
+    STATE_SCHEMA_NAME,
     Contact,
     EmulatorEvent,
     TruthLog,
@@ -33,9 +36,12 @@ def state(t: float) -> TruthState:
     )
 
 
-def test_every_field_is_in_the_schema_and_required():
-    keys = set(state(0.0).to_json())
-    assert keys == set(TRUTH_SCHEMA["properties"]) == set(TRUTH_SCHEMA["required"])
+def test_a_protobuf_reader_decodes_every_field_with_the_schema_in_the_file():
+    s = state(0.5)
+    data = s.encode()
+    assert len(data) == STATE_DTYPE.itemsize  # every field present: the fixed layout
+    # zeros too (proto3 would omit them when its own encoder writes them)
+    assert decoder("protobuf", STATE_SCHEMA_NAME, STATE_SCHEMA)(data) == s.to_json()
 
 
 def test_written_truth_reads_back(tmp_path):
