@@ -61,6 +61,21 @@ def bus_option(fn: Callable[..., Any]) -> Callable[..., Any]:
     )(fn)
 
 
+def live_option(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """``--live [PORT]``: also serve the log's channels to Foxglove (WebSocket, 127.0.0.1)."""
+    return click.option(
+        "--live",
+        "live",
+        type=int,
+        is_flag=False,
+        flag_value=8765,
+        default=None,
+        metavar="[PORT]",
+        help="Serve the run live to Foxglove on ws://127.0.0.1:PORT (default 8765; 0: a free "
+        "port, printed). Never slows the loop: a slow viewer loses messages.",
+    )(fn)
+
+
 def params_option(fn: Callable[..., Any]) -> Callable[..., Any]:
     return click.option(
         "--params",

@@ -10,6 +10,7 @@ from cli.common import (
     EXIT_SAFE_STOP,
     bus_option,
     handle_errors,
+    live_option,
     params_option,
     print_json,
     run_options,
@@ -29,6 +30,7 @@ from roburoc_driver.protocol.clock import CLOCKS
     help="How the emulator on the bus runs (lockstep: wait for every TPDO).",
 )
 @click.option("--log", "log_path", metavar="FILE", default=None, help="Write the driver MCAP here.")
+@live_option
 @handle_errors
 def drive(
     bus: str | None,
@@ -42,6 +44,7 @@ def drive(
     as_json: bool,
     clock: str,
     log_path: str | None,
+    live: int | None,
 ) -> None:
     """Boot the CANopen network, follow a path in the real-time loop, stop safely.
 
@@ -58,7 +61,20 @@ def drive(
     cfg = RunConfig(parse_path(path_spec), controller, speed, duration, rate, clock, terrain)
     spec = resolve_bus_spec(bus)
     progress = (lambda m: click.echo(m, err=True)) if as_json else click.echo
-    result = run_driver(params, spec, cfg, log_path, progress)
+    server = None
+    if live is not None:
+        import os
+
+        from roburoc_driver.logs.live import LiveServer
+
+        server = LiveServer(live, "roburoc-driver")
+        progress(f"live: {server.url} (Foxglove: open connection, Foxglove WebSocket)")
+        log_path = log_path or os.devnull  # the live view alone: the same records, no file
+    try:
+        result = run_driver(params, spec, cfg, log_path, progress, live=server)
+    finally:
+        if server is not None:
+            server.close()
     summary = result.summary()
     if as_json:
         print_json(summary)

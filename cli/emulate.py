@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from cli.common import bus_option, handle_errors, params_option
+from cli.common import bus_option, handle_errors, live_option, params_option
 from roburoc_driver.protocol.clock import CLOCKS
 
 
@@ -39,6 +39,7 @@ from roburoc_driver.protocol.clock import CLOCKS
     metavar="SPEC",
     help="Inject a fault: silence:node=ID|NAME,at=SECONDS (after the node is operational).",
 )
+@live_option
 @handle_errors
 def emulate(
     scene: str,
@@ -47,6 +48,7 @@ def emulate(
     bus: str | None,
     log_path: str | None,
     faults: tuple[str, ...],
+    live: int | None,
 ) -> None:
     """Run the 16 firmware nodes of RobuROC6 around a pybullet world.
 
@@ -56,4 +58,4 @@ def emulate(
     """
     from firmware_emulator.serve import serve
 
-    serve(scene, params_file, clock, bus, log_path, faults, say=click.echo)
+    serve(scene, params_file, clock, bus, log_path, faults, say=click.echo, live_port=live)

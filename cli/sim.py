@@ -6,7 +6,14 @@ import sys
 
 import click
 
-from cli.common import EXIT_SAFE_STOP, handle_errors, params_option, print_json, run_options
+from cli.common import (
+    EXIT_SAFE_STOP,
+    handle_errors,
+    live_option,
+    params_option,
+    print_json,
+    run_options,
+)
 from roburoc_driver.protocol.clock import CLOCKS
 
 # The built-in run: gentle rolling ground under an 8 m line, about 15 s of driving.
@@ -42,6 +49,7 @@ SIM_PATH = "line:length=8"
     metavar="SPEC",
     help="Passed to the emulator: silence:node=ID|NAME,at=SECONDS.",
 )
+@live_option
 @handle_errors
 def sim(
     scene: str,
@@ -56,12 +64,14 @@ def sim(
     bus: str | None,
     out: str | None,
     faults: tuple[str, ...],
+    live: int | None,
 ) -> None:
     """Run the emulator as a child process and the driver against it over the bus.
 
     Writes RUN_DIR/driver.mcap, RUN_DIR/emulator.mcap and RUN_DIR/summary.json and prints a
-    summary (errors from ground truth). Exit codes: 0 done, 1 failed, 2 bad option or file,
-    3 ended in a safe stop.
+    summary (errors from ground truth). With --live the driver's view is served on PORT and
+    the emulator's ground truth on PORT+1 (a free port with 0). Exit codes: 0 done, 1 failed,
+    2 bad option or file, 3 ended in a safe stop.
     """
     from firmware_emulator.emulator import parse_fault
     from roburoc_driver.experiments.simrun import SimSetup, choose_bus, make_run_dir, simulate
@@ -81,7 +91,7 @@ def sim(
     spec = choose_bus(bus)
     run_dir = make_run_dir(out)
     progress = (lambda m: click.echo(m, err=True)) if as_json else click.echo
-    setup = SimSetup(params, params_file, scene, cfg, spec, run_dir)
+    setup = SimSetup(params, params_file, scene, cfg, spec, run_dir, live)
     result, summary = simulate(setup, progress, faults)
     if as_json:
         print_json(summary)

@@ -16,6 +16,7 @@ from roburoc_driver.bus import BusSpec, default_bus_spec, parse_bus_spec
 from roburoc_driver.errors import ConfigError
 from roburoc_driver.experiments.emulator_child import EmulatorProcess, free_port
 from roburoc_driver.experiments.truth import load_truth, tracking_metrics
+from roburoc_driver.logs.live import LiveServer
 from roburoc_driver.loop import RunConfig, RunResult, run_driver
 from roburoc_driver.model.params import Params
 
@@ -28,6 +29,7 @@ class SimSetup:
     cfg: RunConfig
     bus: BusSpec
     run_dir: FsPath
+    live: int | None = None  # --live PORT: the driver on PORT, ground truth on PORT + 1
 
 
 def choose_bus(text: str | None) -> BusSpec:
@@ -85,16 +87,25 @@ def simulate(
         args += ["--params", setup.params_file]
     for f in faults:
         args += ["--fault", f]
+    server = None
     try:
+        if setup.live is not None:
+            server = LiveServer(setup.live, "roburoc-driver")
+            truth_port = free_port() if setup.live == 0 else setup.live + 1
+            args += ["--live", str(truth_port)]
+            progress(f"live: driver {server.url}, ground truth ws://127.0.0.1:{truth_port}")
         with EmulatorProcess(args) as emu:
             progress(f"emulator started (pid {emu.proc.pid}) on {setup.bus}")
             result = run_driver(
-                setup.params, setup.bus, setup.cfg, str(d / "driver.mcap"), progress
+                setup.params, setup.bus, setup.cfg, str(d / "driver.mcap"), progress, server
             )
     except BaseException:
         if not keep_dir_on_error:
             shutil.rmtree(d, ignore_errors=True)
         raise
+    finally:
+        if server is not None:
+            server.close()
     truth = load_truth(d / "emulator.mcap")
     summary = {
         **result.summary(),
