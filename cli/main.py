@@ -6,6 +6,7 @@ import click
 
 from cli.analyze import analyze
 from cli.bench import bench
+from cli.bench_live import bench_live
 from cli.bench_log import bench_log
 from cli.drive import drive
 from cli.emulate import emulate
@@ -31,6 +32,7 @@ cli.add_command(bench)
 cli.add_command(analyze)
 cli.add_command(log)
 bench.add_command(bench_log)
+bench.add_command(bench_live)
 
 
 def main() -> None:
