@@ -7,6 +7,7 @@ serves on 127.0.0.1 (never another address); any number of clients (the driver,
 
 from __future__ import annotations
 
+import json
 import logging
 import sys
 import threading
@@ -21,6 +22,7 @@ from firmware_emulator.clock import LockstepGate, RealtimePacer
 from firmware_emulator.context import EmulatorContext
 from firmware_emulator.nodes.base import FirmwareNode
 from firmware_emulator.nodes.drive import DriveFirmware
+from firmware_emulator.nodes.gate import Gate
 from firmware_emulator.nodes.sensors import (
     BumperFirmware,
     GnssFirmware,
@@ -71,6 +73,8 @@ class _Network(canopen.Network):
     def __init__(self, bus: can.BusABC, silenced: set[int]) -> None:
         super().__init__(bus)
         self._silenced = silenced
+        self.gate = Gate(self)
+        self.listeners = [self.gate]
 
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
         if can_id & NODE_ID_MASK in self._silenced and can_id != COB_SYNC:
@@ -250,6 +254,12 @@ class Emulator:
             t_ns = time.time_ns() if realtime else int(round(self.ctx.now() * 1e9))
             self.log.event(EmulatorEvent(self.ctx.now(), kind, text), t_ns)
 
+    def counters(self) -> dict[str, object]:
+        """What the emulator refused or held back: the bus gate's counts and each node's
+        (only kinds that occurred), for `bench flood` and the fault matrix."""
+        nodes = {n.spec.name: dict(n.counters) for n in self.nodes if n.counters}
+        return {"bus": dict(self.network.gate.counters), "nodes": nodes}
+
     def wait(self, timeout: float | None = None) -> bool:
         """Block until stopped (or ``timeout``); True if stopped."""
         return self._stop.wait(timeout)
@@ -265,6 +275,8 @@ class Emulator:
             self._server.server_close()
         if getattr(self, "bus", None) is not None:
             self.bus.shutdown()
+        if getattr(self, "nodes", None):
+            self._event("counters", json.dumps(self.counters(), sort_keys=True))
         if self.log:
             self._event("stop", f"{self.sync_count} SYNCs")
             self.log.close()

@@ -53,6 +53,7 @@ class CycleState:
     stop_reason: safety.StopReason | None = None
     still_since: float | None = None
     completed: bool = False  # the path's end was reached
+    comm_emcy: tuple[float, ...] = ()  # times of the communication EMCY in the window
 
 
 @dataclass(frozen=True)
@@ -101,8 +102,10 @@ class Cycle:
         controller_name: str,
         path_spec: str,
         duration: float,
+        comm_emcy_limit: tuple[int, float] = (40, 1.0),
     ) -> None:
         self.estimator, self.planner, self.controller = estimator, planner, controller
+        self.comm_emcy_limit = comm_emcy_limit  # (count, window s): params.bus
         self.controller_name, self.path_spec, self.duration = controller_name, path_spec, duration
 
     def step(self, state: CycleState, tick: Tick) -> tuple[CycleState, Output]:
@@ -122,12 +125,16 @@ class Cycle:
             return state, None
         if tick.k <= SUPERVISE_AFTER:
             return state, None
+        limit, window = self.comm_emcy_limit
+        times = safety.comm_window(state.comm_emcy, list(tick.emcy), tick.t, window)
+        state = dataclasses.replace(state, comm_emcy=times[-(limit + 1) :])
         reason = safety.check(
             tick.snap,
             list(tick.silent),
             list(tick.not_operational),
             list(tick.emcy),
             enabled=state.phase is Phase.RUN,
+            comm_emcy=(len(times), limit, window),
         )
         if reason is None:
             return state, None

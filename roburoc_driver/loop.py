@@ -70,6 +70,8 @@ class RunResult:
     skipped: int = 0  # deadlines missed altogether (loop more than a period behind)
     missing_tpdo_ticks: int = 0
     bad_frames: int = 0  # TPDOs that did not decode (wrong length): dropped, never used
+    ignored_frames: dict = field(default_factory=dict)  # network.FrameCheck.report()
+    emcy_counts: dict = field(default_factory=dict)  # "node:0xCODE" -> EMCY received
     safe_stops: list[dict] = field(default_factory=list)
     events: list[dict] = field(default_factory=list)
     bus_load_percent: float = 0.0
@@ -89,6 +91,8 @@ class RunResult:
             "skipped_deadlines": self.skipped,
             "missing_tpdo_ticks": self.missing_tpdo_ticks,
             "bad_frames": self.bad_frames,
+            "ignored_frames": self.ignored_frames,
+            "emcy_counts": self.emcy_counts,
             "bus_load_percent": self.bus_load_percent,
             "safe_stops": len(self.safe_stops),
             "safe_stop_reasons": [s["text"] for s in self.safe_stops],
@@ -135,6 +139,7 @@ class Loop:
             controller_name=cfg.controller,
             path_spec=cfg.path.spec,
             duration=cfg.duration,
+            comm_emcy_limit=(params.bus.comm_emcy_limit, params.bus.comm_emcy_window_s),
         )
         self.pacer = make_pacer(cfg.clock, self.T)
         self.result = RunResult()
@@ -239,6 +244,8 @@ class Loop:
         )
         r.final_estimate = out.est if out is not None else None
         r.bad_frames = self.devices.decode_errors
+        r.ignored_frames = self.master.check.report()
+        r.emcy_counts = self.master.emcy_report()
         return r
 
 

@@ -10,6 +10,7 @@ import contextlib
 import socket
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
@@ -31,6 +32,7 @@ from roburoc_driver.protocol.nmt import (
 )
 from roburoc_driver.protocol.nodes import NODES, NodeSpec, node_name
 from roburoc_driver.protocol.od import object_dictionary
+from roburoc_driver.protocol.pdo import pdo_layouts
 from roburoc_driver.protocol.schedule import SyncSchedule
 
 EMCY_TEXT = {
@@ -68,6 +70,79 @@ class FrameTap(can.Listener):
             return out
 
 
+MAX_KEYS = 2048  # distinct ids counted per kind; more fall into "other" (bounded memory)
+
+
+def expected_lengths(master_node_id: int) -> dict[int, frozenset[int]]:
+    """Every 11-bit id this network uses, with the data lengths its frames may have."""
+    out: dict[int, frozenset[int]] = {
+        COB_NMT: frozenset({2}),
+        COB_SYNC: frozenset({0, 1}),
+        COB_HEARTBEAT + master_node_id: frozenset({1}),
+    }
+    for spec in NODES:
+        n = spec.node_id
+        out[COB_EMCY + n] = frozenset({8})
+        out[0x580 + n] = out[0x600 + n] = frozenset({8})
+        out[COB_HEARTBEAT + n] = frozenset({1})
+        for layout in pdo_layouts(spec.device_type, n).values():
+            out[layout.cob_id] = frozenset({layout.dlc})
+    return out
+
+
+class FrameCheck(can.Listener):
+    """The driver's receive gate, in place of canopen's ``MessageListener``: a frame on an
+    id the network does not use (any extended id included), a frame of the wrong length on
+    one it does, a remote or an error frame is counted per id and goes no further; the rest
+    reach the subscribers (heartbeat, EMCY, TPDO, SDO client)."""
+
+    def __init__(self, network: canopen.Network, lengths: dict[int, frozenset[int]]) -> None:
+        self.network = network
+        self.lengths = lengths
+        self.counts: dict[str, Counter[str]] = {
+            k: Counter() for k in ("unused_ids", "bad_length", "remote", "extended")
+        }
+        self.error_frames = 0
+        self.handler_errors = 0
+        self._lock = threading.Lock()
+
+    def _count(self, kind: str, key: str) -> None:
+        c = self.counts[kind]
+        with self._lock:
+            c[key if key in c or len(c) < MAX_KEYS else "other"] += 1
+
+    def on_message_received(self, msg: can.Message) -> None:
+        can_id = msg.arbitration_id
+        if msg.is_error_frame:
+            self.error_frames += 1
+        elif msg.is_extended_id:
+            self._count("extended", f"0x{can_id:08X}")
+        elif msg.is_remote_frame:
+            self._count("remote", f"0x{can_id:03X}")
+        elif can_id not in self.lengths:
+            self._count("unused_ids", f"0x{can_id:03X}")
+        elif len(msg.data) not in self.lengths[can_id]:
+            self._count("bad_length", f"0x{can_id:03X}")
+        else:
+            try:
+                self.network.notify(can_id, msg.data, msg.timestamp)
+            except Exception:  # a subscriber's bug must not stop the bus thread
+                self.handler_errors += 1
+
+    def report(self) -> dict[str, object]:
+        """Counts per kind and id (hex), for the run summary; the total of them all."""
+        with self._lock:
+            out: dict[str, object] = {k: dict(sorted(c.items())) for k, c in self.counts.items()}
+            total = sum(sum(c.values()) for c in self.counts.values()) + self.error_frames
+        out["error_frames"] = self.error_frames
+        out["handler_errors"] = self.handler_errors
+        out["total"] = total
+        return out
+
+    def stop(self) -> None:
+        """Nothing to release."""
+
+
 class _TappedNetwork(canopen.Network):
     def __init__(self, bus: can.BusABC, tap: FrameTap) -> None:
         super().__init__(bus)
@@ -98,7 +173,9 @@ class Master:
         self.params = params
         self.tap = FrameTap()
         self.network = _TappedNetwork(bus, self.tap)
-        self.network.listeners.insert(0, self.tap)
+        self.check = FrameCheck(self.network, expected_lengths(params.bus.master_node_id))
+        self.network.listeners = [self.tap, self.check]  # the tap logs garbage too
+        self.emcy_counts: Counter[tuple[int, int]] = Counter()
         self.health = {spec.node_id: NodeHealth(spec) for spec in NODES}
         self.remote: dict[int, canopen.RemoteNode] = {}
         self.emcy_callbacks: list[Callable[[int, int, int], None]] = []
@@ -143,9 +220,16 @@ class Master:
         code = int.from_bytes(data[0:2], "little")
         if code == 0:
             return  # error reset / no error
-        self.health[node].errors.append(code)
+        self.emcy_counts[(node, code)] += 1
+        h = self.health[node]
+        h.errors.append(code)
+        del h.errors[:-8]  # the latest few: an EMCY flood must not grow memory
         for cb in self.emcy_callbacks:
             cb(node, code, data[2])
+
+    def emcy_report(self) -> dict[str, int]:
+        """EMCY received per node and code: ``"drive_FL:0x8210" -> n``."""
+        return {f"{node_name(n)}:0x{c:04X}": k for (n, c), k in sorted(self.emcy_counts.items())}
 
     def silent_nodes(self, now: float | None = None) -> list[NodeHealth]:
         """Nodes whose heartbeat is older than ``heartbeat_misses`` periods."""

@@ -13,12 +13,14 @@ import logging
 import struct
 import threading
 import time
+from collections import Counter, deque
 from typing import Any
 
 import canopen
 from canopen.nmt import NmtSlave
 
 from firmware_emulator.context import EmulatorContext
+from firmware_emulator.nodes.sdo import RobustSdoServer
 from firmware_emulator.physics.ports import Physics
 from roburoc_driver.protocol.nmt import COB_HEARTBEAT, NmtCommand, NmtState
 from roburoc_driver.protocol.nodes import NodeSpec
@@ -28,6 +30,10 @@ from roburoc_driver.protocol.records import Record, record_type
 from roburoc_driver.protocol.schedule import sync_due
 
 log = logging.getLogger(__name__)
+
+EMCY_PDO_LENGTH = 0x8210  # PDO not processed due to length error
+EMCY_QUEUE = 8  # distinct EMCY codes held back by the inhibit time (0x1015), oldest dropped
+ERROR_HISTORY = 8  # 0x1003 pre-defined error field entries kept
 
 
 _NMT_NEXT: dict[int, NmtState] = {
@@ -84,6 +90,12 @@ class FirmwareNode:
         self.params = ctx.params
         self.od = object_dictionary(spec.device_type, spec.node_id)
         self.local = canopen.LocalNode(spec.node_id, self.od)
+        # What the node refused or held back, by kind (read by `bench flood`, the fault matrix).
+        self.counters: Counter[str] = Counter()
+        self.local.sdo = RobustSdoServer(
+            0x600 + spec.node_id, 0x580 + spec.node_id, self.local, self.counters
+        )
+        self.local.add_read_callback(self._on_sdo_read)
         # Replace canopen's NmtSlave (and its 0x1017 write hook) with ours.
         self.local._write_callbacks = [
             cb
@@ -105,7 +117,10 @@ class FirmwareNode:
         self.last_master_heartbeat: float | None = None
         self.sync_count = 0
         self.silenced = False
-        self.errors: list[int] = []
+        self.errors: deque[int] = deque(maxlen=ERROR_HISTORY)
+        self._emcy_lock = threading.Lock()  # not self.lock: faults raise EMCY while holding it
+        self._last_emcy = -1e9  # wall time of the last EMCY sent
+        self._emcy_queue: deque[tuple[int, int]] = deque(maxlen=EMCY_QUEUE)
         self.operational_since: float | None = None
         self._pending: dict[str, Record] = {}
 
@@ -130,11 +145,12 @@ class FirmwareNode:
         def handler(can_id: int, data: bytearray, timestamp: float) -> None:
             if self.nmt_state != NmtState.OPERATIONAL or self.silenced:
                 return
-            try:
-                values = rec.decode(layout, bytes(data))
-            except Exception:
-                self.emcy(0x8210)  # PDO not processed due to length error
+            if len(data) != layout.dlc:
+                self.counters["pdo_length"] += 1
+                self.emcy(EMCY_PDO_LENGTH)
                 return
+            values = rec.decode(layout, bytes(data))  # any 8 bytes decode: a length check
+            self._store_mapped(layout, bytes(data))
             with self.lock:
                 if layout.transmission_type <= 240:
                     self._pending[layout.name] = values  # actuated at the next SYNC
@@ -142,6 +158,27 @@ class FirmwareNode:
                     self.on_rpdo(layout.name, values)
 
         return handler
+
+    def _store_mapped(self, layout: PdoLayout, data: bytes) -> None:
+        """An RPDO's values, as SDO shows them: the latest of SDO write and RPDO wins."""
+        for entry, raw in zip(layout.entries, struct.unpack(layout.fmt, data), strict=True):
+            var = variable(self.od, entry.index, entry.subindex)
+            self.local.data_store.setdefault(entry.index, {})[entry.subindex] = var.encode_raw(raw)
+
+    def _on_sdo_read(self, index: int, subindex: int, od: Any) -> int | None:
+        """Live values by SDO: the device's own (``live_value``), then what the TPDO that
+        maps the object would send now; None: canopen's data store or the EDS default."""
+        value = self.live_value(index, subindex)
+        if value is not None:
+            return value
+        for name, layout in self.layouts.items():
+            if not name.startswith("tpdo"):
+                continue
+            for i, entry in enumerate(layout.entries):
+                if (entry.index, entry.subindex) == (index, subindex):
+                    data = self.sample(name).encode(layout, clip=True)
+                    return int(struct.unpack(layout.fmt, data)[i])
+        return None
 
     def _on_sdo_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
         if 0x1800 <= index <= 0x1803 and f"tpdo{index - 0x17FF}" in self.layouts:
@@ -195,6 +232,7 @@ class FirmwareNode:
         """Called every few ms by the service thread: heartbeat and heartbeat consumer."""
         if self.silenced:
             return
+        self._flush_emcy(now_wall)
         if self.heartbeat_ms and now_wall >= self._next_heartbeat:
             self.network.send_message(COB_HEARTBEAT + self.spec.node_id, bytes([self.nmt_state]))
             self._next_heartbeat = now_wall + self.heartbeat_ms / 1000.0
@@ -205,12 +243,37 @@ class FirmwareNode:
             self.on_master_lost()
 
     def emcy(self, code: int, register: int = 0x11) -> None:
+        """Record the error (0x1001, 0x1003) and send the EMCY, no sooner than the inhibit
+        time (0x1015, 100 us units) after the previous one: a code that must wait is queued
+        once (a flood of one error is one EMCY per inhibit time) and sent by ``service``."""
         self.errors.append(code)
-        self.local.data_store.setdefault(0x1003, {})[0] = bytes([min(len(self.errors), 254)])
+        self.local.data_store.setdefault(0x1003, {})[0] = bytes([len(self.errors)])
         self.local.data_store[0x1003][1] = struct.pack("<I", code)
         self.local.data_store.setdefault(0x1001, {})[0] = bytes([register])
-        if not self.silenced:
-            self.local.emcy.send(code, register)
+        if self.silenced:
+            return
+        with self._emcy_lock:
+            if self._emcy_queue or time.monotonic() < self._last_emcy + self.inhibit_s:
+                self.counters["emcy_inhibited"] += 1
+                if (code, register) not in self._emcy_queue:
+                    self._emcy_queue.append((code, register))
+                return
+            self._last_emcy = time.monotonic()
+        self.counters["emcy_sent"] += 1
+        self.local.emcy.send(code, register)
+
+    @property
+    def inhibit_s(self) -> float:
+        return self.sdo_value(0x1015) * 1e-4 if 0x1015 in self.od else 0.0
+
+    def _flush_emcy(self, now_wall: float) -> None:
+        with self._emcy_lock:
+            if not self._emcy_queue or now_wall < self._last_emcy + self.inhibit_s:
+                return
+            code, register = self._emcy_queue.popleft()
+            self._last_emcy = now_wall
+        self.counters["emcy_sent"] += 1
+        self.local.emcy.send(code, register)
 
     def silence(self) -> None:
         """Fault injection: the node stops sending anything (a dead firmware)."""
@@ -229,6 +292,10 @@ class FirmwareNode:
 
     def on_sdo_write(self, index: int, subindex: int, data: bytes) -> None:
         pass
+
+    def live_value(self, index: int, subindex: int) -> int | None:
+        """An object's live raw value for an SDO read, where the device has one."""
+        return None
 
     def on_master_lost(self) -> None:
         pass

@@ -14,6 +14,8 @@ from __future__ import annotations
 import math
 import struct
 
+from canopen.sdo import SdoAbortedError
+
 from firmware_emulator.context import EmulatorContext
 from firmware_emulator.nodes.base import FirmwareNode
 from firmware_emulator.physics.ports import Physics, WheelActuation
@@ -26,6 +28,7 @@ from roburoc_driver.protocol.records import DriveCommand, DriveStatus, Record
 
 S = State402
 EMCY_RPDO_TIMEOUT = 0x8250
+ABORT_VALUE_RANGE = 0x06090030  # value range of parameter exceeded (download only)
 STOPPED_SPEED = 0.05  # rad/s: below this the wheel counts as standing
 
 
@@ -46,12 +49,16 @@ class DriveFirmware(FirmwareNode):
         self.max_torque = d.peak_torque
         self.mode = DriveMode.CSV.value  # 0x6060 as written by the master
         self.speed = 0.0
+        self.position = 0.0  # rad, integrated wheel angle (0x6064)
+        self.error_code = 0  # 0x603F: the EMCY code of the fault held, 0 without one
         self._rng = ctx.rng(spec.node_id)
 
     # --- bus side -------------------------------------------------------------------------
     def on_sdo_write(self, index: int, subindex: int, data: bytes) -> None:
         if index == 0x6060:
             (mode,) = struct.unpack("<b", data)
+            if mode not in {m.value for m in DriveMode}:  # 0x6502: CSV and CST only
+                raise SdoAbortedError(ABORT_VALUE_RANGE)
             with self.lock:
                 self.mode = mode
                 self.integral = 0.0
@@ -64,9 +71,27 @@ class DriveFirmware(FirmwareNode):
             (cw,) = struct.unpack("<H", data)
             with self.lock:
                 self._controlword(cw)
+        elif index == 0x6071:
+            (raw,) = struct.unpack("<h", data)
+            self.target_torque = raw * variable(self.od, 0x6071).factor
+        elif index == 0x60FF:
+            (raw,) = struct.unpack("<i", data)
+            self.target_velocity = raw * variable(self.od, 0x60FF).factor
+
+    def live_value(self, index: int, subindex: int) -> int | None:
+        if index == 0x6061:
+            return self.mode  # modes of operation display: the mode the drive runs
+        if index == 0x603F:
+            return self.error_code
+        if index == 0x6064:
+            raw = round(self.position / variable(self.od, 0x6064).factor)
+            return (raw + (1 << 31)) % (1 << 32) - (1 << 31)  # wraps as an encoder counter
+        return None
 
     def _controlword(self, cw: int) -> None:
         new = next_state(self.state, cw, self.prev_cw)
+        if self.state is S.FAULT and new is not S.FAULT:
+            self.error_code = 0  # fault reset
         if new is S.OPERATION_ENABLED and self.state is not S.OPERATION_ENABLED:
             self.integral = 0.0
             self.last_rpdo = self.ctx.now()
@@ -83,6 +108,7 @@ class DriveFirmware(FirmwareNode):
     def on_master_lost(self) -> None:
         with self.lock:
             self._fault()
+            self.error_code = 0x8130
 
     def on_nmt(self, old: int, new: int) -> None:
         super().on_nmt(old, new)
@@ -115,6 +141,7 @@ class DriveFirmware(FirmwareNode):
         d = self.params.drive
         w = world.wheel_speed(self.wheel)
         self.speed = w
+        self.position += w * dt
         with self.lock:
             now = self.ctx.now()
             if (
@@ -123,6 +150,7 @@ class DriveFirmware(FirmwareNode):
                 and now - self.last_rpdo > d.watchdog_s
             ):
                 self._fault()
+                self.error_code = EMCY_RPDO_TIMEOUT
                 self.emcy(EMCY_RPDO_TIMEOUT)
             state = self.state
             brake = False

@@ -5,12 +5,15 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from canopen.sdo import SdoAbortedError
+
 from firmware_emulator.context import EmulatorContext
 from firmware_emulator.nodes.base import FirmwareNode
 from firmware_emulator.physics.ports import Physics, PumpActuation
 from roburoc_driver.protocol.modes import PumpMode
 from roburoc_driver.protocol.nmt import NmtState
 from roburoc_driver.protocol.nodes import NodeSpec
+from roburoc_driver.protocol.od import variable
 from roburoc_driver.protocol.records import (
     BumperSample,
     GnssFix,
@@ -44,6 +47,20 @@ class PumpFirmware(FirmwareNode):
         limit = self.params.joints.pitch_limit
         self.mode = mode
         self.target = max(-limit, min(limit, record.pitch_target))
+
+    def on_sdo_write(self, index: int, subindex: int, data: bytes) -> None:
+        """The RPDO's objects written by SDO act as the RPDO would (an unknown mode is
+        refused with the abort 0x06090030 instead of the EMCY)."""
+        if index == 0x2000:
+            try:
+                self.mode = PumpMode(data[0])
+            except ValueError:
+                raise SdoAbortedError(0x06090030) from None
+        elif index == 0x2001:
+            raw = int.from_bytes(data, "little", signed=True)
+            limit = self.params.joints.pitch_limit
+            target = raw * variable(self.od, 0x2001).factor
+            self.target = max(-limit, min(limit, target))
 
     def on_master_lost(self) -> None:
         self.mode = PumpMode.LOCKED  # hold the pose rather than let the robot sag

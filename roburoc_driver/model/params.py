@@ -114,6 +114,8 @@ class Bus:
     boot_timeout_s: float
     sdo_timeout_s: float
     default_remote_port: int
+    comm_emcy_limit: int  # communication EMCY tolerated within comm_emcy_window_s
+    comm_emcy_window_s: float
 
 
 @dataclass(frozen=True)
@@ -222,6 +224,8 @@ def _validate(p: Params) -> None:
         "physics.dt": p.physics.dt,
         "loop.rate_hz": p.loop.rate_hz,
         "drive.watchdog_s": p.drive.watchdog_s,
+        "bus.comm_emcy_limit": p.bus.comm_emcy_limit,
+        "bus.comm_emcy_window_s": p.bus.comm_emcy_window_s,
     }
     for key, value in positive.items():
         if not value > 0:

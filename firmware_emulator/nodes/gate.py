@@ -1,0 +1,48 @@
+"""The emulator's receive path: what no CANopen node would act on stops here, counted.
+
+canopen's ``MessageListener`` drops remote and error frames but hands an extended-id frame
+to the subscribers of the standard id of the same number (an extended 0x603 would be an SDO
+request to node 3).  CANopen (CiA 301) uses 11-bit identifiers only, so this gate counts and
+drops extended, remote and error frames, and counts frames on identifiers no node listens
+on; everything else goes to the subscribers exactly as before.  A subscriber that raises is
+counted (``handler_errors``), never printed: one bad frame must not flood stderr.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from typing import Any
+
+import can
+
+log = logging.getLogger(__name__)
+
+
+class Gate(can.Listener):
+    def __init__(self, network: Any) -> None:
+        self.network = network
+        self.counters: Counter[str] = Counter()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.is_error_frame:
+            self.counters["error_frames"] += 1
+            return
+        if msg.is_extended_id:
+            self.counters["extended"] += 1
+            return
+        if msg.is_remote_frame:
+            self.counters["remote"] += 1
+            return
+        can_id = msg.arbitration_id
+        if can_id not in self.network.subscribers:
+            self.counters["unused_id"] += 1
+            return
+        try:
+            self.network.notify(can_id, msg.data, msg.timestamp)
+        except Exception as exc:  # a handler bug: count it, keep the bus running
+            self.counters["handler_errors"] += 1
+            log.debug("handler for 0x%03X failed: %r", can_id, exc)
+
+    def stop(self) -> None:
+        """Nothing to release."""
