@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import shutil
@@ -124,3 +125,60 @@ def forces(problems: int, seed: int, families: str, params_file: str | None, as_
             f"{r['max_rel_psi_excess']:>8.1e} {r['max_rel_residual']:>8.1e} "
             f"{r['status_disagreements']:>4} {r['iteration_limits']:>3}"
         )
+
+
+@bench.command("flood")
+@click.option("--rate", type=float, default=7400.0, show_default=True, help="Frames per second.")
+@click.option("--seconds", type=float, default=10.0, show_default=True, help="Flood duration, s.")
+@click.option(
+    "--bus",
+    metavar="SPEC",
+    default=None,
+    help="A running emulator's bus (remote:ws://127.0.0.1:PORT); default: a fresh emulator.",
+)
+@params_option
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@handle_errors
+def flood(
+    rate: float, seconds: float, bus: str | None, params_file: str | None, as_json: bool
+) -> None:
+    """Random frames onto the emulator's bus while a master runs the 100 Hz SYNC: TPDO delay
+    after SYNC before and during the flood, every node's SDO response after it, and the
+    emulator's counts of what it refused."""
+    from roburoc_driver.bench.flood import run_flood_bench
+    from roburoc_driver.errors import ConfigError
+    from roburoc_driver.model.params import load_params
+
+    if not 1 <= rate <= 20000:
+        raise ConfigError("--rate must be in [1, 20000] frames/s")
+    if not 0.5 <= seconds <= 600:
+        raise ConfigError("--seconds must be in [0.5, 600]")
+    params = load_params(params_file)
+    say = (lambda m: None) if as_json else (lambda m: click.echo(m, err=True))
+    work = FsPath(tempfile.mkdtemp(prefix="roburoc-flood-"))
+    try:
+        result = run_flood_bench(params, params_file, rate, seconds, bus, work, say)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    result["machine"] = machine()
+    if as_json:
+        print_json(result)
+        return
+    click.echo(f"machine: {machine()}")
+    click.echo(f"sent {result['sent']} frames in {seconds:g} s (asked {rate:g}/s)")
+    for phase in ("baseline", "flood"):
+        t = result[phase]
+        click.echo(
+            f"{phase:<9} TPDO delay after SYNC p50 {t['delay_p50_ms']:.2f} ms, p99 "
+            f"{t['delay_p99_ms']:.2f} ms, max {t['delay_max_ms']:.2f} ms; "
+            f"{t['late_tpdos']} of {t['tpdos'] + t['late_tpdos']} later than one SYNC period "
+            f"({result['sync_period_ms']:g} ms)"
+        )
+    s = result["sdo_after_flood"]
+    click.echo(
+        f"SDO after the flood: {s['answered']}/16 nodes answered, the last after "
+        f"{s['all_answered_ms']:.1f} ms" + (f"; failed: {s['failed']}" if s["failed"] else "")
+    )
+    if "emulator_counters" in result:
+        click.echo(f"emulator counters: {json.dumps(result['emulator_counters'])}")
+        click.echo(f"tracebacks in the emulator's output: {result['emulator_stderr_tracebacks']}")

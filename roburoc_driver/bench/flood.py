@@ -1,0 +1,225 @@
+"""`roburoc bench flood`: random frames onto the emulator's bus at a given rate while a master
+runs the 100 Hz SYNC; measures the TPDO delay after SYNC (before and during the flood) and
+the SDO response of every node right after it.
+
+The garbage: random 11-bit ids other than NMT, SYNC and the nodes' TPDO COB-IDs (those are
+left out so a TPDO's arrival is the node's, never the flood's; the emulator does not listen
+on them anyway), 10 % extended and 5 % remote frames, random length and data.  The flood
+comes from its own process (its own bus connection), so the measuring master is not starved
+of the GIL by it.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import random
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path as FsPath
+from typing import Any
+
+import can
+import numpy as np
+
+from roburoc_driver.bus import BusSpec, open_bus, resolve_bus_spec
+from roburoc_driver.experiments.emulator_child import EmulatorProcess, free_port
+from roburoc_driver.logs.mcap_log import LogReadResult, read_messages
+from roburoc_driver.logs.truth import EVENTS_TOPIC
+from roburoc_driver.model.params import Params
+from roburoc_driver.network import Master
+from roburoc_driver.protocol.nmt import COB_NMT, COB_SYNC
+from roburoc_driver.protocol.nodes import NODES
+from roburoc_driver.protocol.pdo import pdo_layouts
+from roburoc_driver.protocol.schedule import SyncSchedule, sync_counter
+
+RATE_HZ = 100.0
+
+
+def tpdo_ids() -> dict[int, int]:
+    """TPDO COB-ID -> node id, every TPDO of every node."""
+    out = {}
+    for spec in NODES:
+        for name, layout in pdo_layouts(spec.device_type, spec.node_id).items():
+            if name.startswith("tpdo"):
+                out[layout.cob_id] = spec.node_id
+    return out
+
+
+def garbage(rng: random.Random, exclude: set[int]) -> can.Message:
+    """One random frame (see the module docstring)."""
+    dlc = rng.randrange(9)
+    data = rng.randbytes(dlc)
+    if rng.random() < 0.10:
+        return can.Message(arbitration_id=rng.randrange(1 << 29), is_extended_id=True, data=data)
+    while True:
+        can_id = rng.randrange(1, 0x800)
+        if can_id not in exclude:
+            break
+    if rng.random() < 0.05 / 0.90:
+        return can.Message(
+            arbitration_id=can_id, is_extended_id=False, is_remote_frame=True, dlc=dlc
+        )
+    return can.Message(arbitration_id=can_id, is_extended_id=False, data=data)
+
+
+def flood(bus: str, rate: float, seconds: float, seed: int, sent: Any, started: Any) -> None:
+    """The flooding process: ``rate`` frames/s for ``seconds``, paced by the clock."""
+    b = open_bus(resolve_bus_spec(bus))
+    rng = random.Random(seed)
+    exclude = {COB_NMT, COB_SYNC, *tpdo_ids()}
+    started.set()
+    n, t0 = 0, time.monotonic()
+    try:
+        while (now := time.monotonic()) - t0 < seconds:
+            due = int(rate * (now - t0))
+            while n < due:
+                b.send(garbage(rng, exclude))
+                n += 1
+            time.sleep(0.0005)
+    finally:
+        sent.value = n
+        b.shutdown()
+
+
+class _Timing:
+    """TPDO arrival after the latest SYNC, per expected node; late = not within a period."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.t_sync = 0.0
+        self.waiting: set[int] = set()
+        self.delays: list[float] = []
+        self.late = 0
+
+    def sync(self, t: float, expected: set[int]) -> None:
+        with self.lock:
+            self.late += len(self.waiting)
+            self.t_sync, self.waiting = t, set(expected)
+
+    def arrived(self, node: int) -> None:
+        t = time.monotonic()
+        with self.lock:
+            if node in self.waiting:
+                self.waiting.discard(node)
+                self.delays.append((t - self.t_sync) * 1e3)
+
+    def take(self) -> dict[str, float]:
+        with self.lock:
+            d, self.delays, late, self.late = self.delays, [], self.late, 0
+        a = np.array(d) if d else np.zeros(1)
+        return {
+            "tpdos": len(d),
+            "delay_p50_ms": float(np.percentile(a, 50)),
+            "delay_p99_ms": float(np.percentile(a, 99)),
+            "delay_max_ms": float(a.max()),
+            "late_tpdos": late,
+        }
+
+
+def _sync_loop(master: Master, timing: _Timing, stop: threading.Event) -> None:
+    schedule = SyncSchedule.build(RATE_HZ, master.params.sensors.own_rates())
+    period, k, t0 = 1.0 / RATE_HZ, 0, time.monotonic()
+    while not stop.is_set():
+        master.heartbeat()
+        counter = sync_counter(k)
+        timing.sync(time.monotonic(), set(schedule.expected(counter)))
+        master.send_sync(counter)
+        k += 1
+        delay = t0 + k * period - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+
+
+def _sdo_after(master: Master) -> dict[str, object]:
+    """Each node's SDO upload of 0x1018:1, timed from the end of the flood."""
+    t0 = time.monotonic()
+    answered: dict[str, float] = {}
+    failed = []
+    for spec in NODES:
+        try:
+            master.remote[spec.node_id].sdo[0x1018][1].raw  # noqa: B018 (an SDO upload)
+            answered[spec.name] = (time.monotonic() - t0) * 1e3
+        except Exception as exc:  # timeout or abort: reported, the bench goes on
+            failed.append(f"{spec.name}: {exc}")
+    return {
+        "answered": len(answered),
+        "all_answered_ms": max(answered.values()) if answered else None,
+        "failed": failed,
+    }
+
+
+def _emulator_counters(log: FsPath) -> object:
+    res = LogReadResult()
+    for _, _, m in read_messages(log, {EVENTS_TOPIC}, res):
+        if m.get("kind") == "counters":
+            return json.loads(m["text"])
+    return None
+
+
+def run_flood_bench(
+    params: Params,
+    params_file: str | None,
+    rate: float,
+    seconds: float,
+    bus: str | None,
+    workdir: FsPath,
+    say: Callable[[str], None],
+    baseline_s: float = 2.0,
+) -> dict[str, object]:
+    """Against ``bus`` (a running emulator) or a fresh emulator process on a private port."""
+    emu = None
+    log = workdir / "emulator.mcap"
+    if bus is None:
+        spec = BusSpec("remote", f"ws://127.0.0.1:{free_port()}")
+        args = ["--bus", str(spec), "--log", str(log)]
+        emu = EmulatorProcess(args + (["--params", params_file] if params_file else [])).start()
+    else:
+        spec = resolve_bus_spec(bus)
+    master = Master(open_bus(spec), params)
+    timing, stop = _Timing(), threading.Event()
+    nodes_of = tpdo_ids()
+    for cob, node in nodes_of.items():
+        master.network.subscribe(cob, lambda c, d, t, n=node: timing.arrived(n))
+    ticker = None
+    try:
+        master.boot(period_s=1.0 / RATE_HZ, drive_mode=9, progress=say)
+        ticker = threading.Thread(target=_sync_loop, args=(master, timing, stop), daemon=True)
+        ticker.start()
+        time.sleep(0.5)
+        timing.take()
+        time.sleep(baseline_s)
+        baseline = timing.take()
+        say(f"flooding {rate:g} frames/s for {seconds:g} s")
+        mp = multiprocessing.get_context("spawn")
+        sent, started = mp.Value("q", 0), mp.Event()
+        proc = mp.Process(target=flood, args=(str(spec), rate, seconds, 1, sent, started))
+        proc.start()
+        started.wait(30)
+        timing.take()
+        proc.join(seconds + 30)
+        during = timing.take()
+        stop.set()
+        ticker.join(2.0)
+        sdo = _sdo_after(master)
+        result: dict[str, object] = {
+            "bus": str(spec),
+            "rate": rate,
+            "seconds": seconds,
+            "sent": sent.value,
+            "sync_period_ms": 1e3 / RATE_HZ,
+            "baseline": baseline,
+            "flood": during,
+            "sdo_after_flood": sdo,
+        }
+    finally:
+        stop.set()
+        master.stop_nodes()
+        master.close()
+        if emu is not None:
+            emu.stop()
+    if emu is not None:
+        result["emulator_counters"] = _emulator_counters(log)
+        result["emulator_stderr_tracebacks"] = sum("Traceback" in x for x in emu.output)
+    return result
