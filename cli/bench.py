@@ -182,3 +182,45 @@ def flood(
     if "emulator_counters" in result:
         click.echo(f"emulator counters: {json.dumps(result['emulator_counters'])}")
         click.echo(f"tracebacks in the emulator's output: {result['emulator_stderr_tracebacks']}")
+
+
+@bench.command("fuzz")
+@click.option("--cases", type=int, default=10000, show_default=True, help="Cases in all.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--target", "targets", multiple=True, help="Only these targets (repeatable).")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@handle_errors
+def fuzz(cases: int, seed: int, targets: tuple[str, ...], as_json: bool) -> None:
+    """Property-based fuzzing (hypothesis) of every decoder and parser of outside input: the
+    PDO codec, the firmware's SDO server, scene/path/fault specs, scene TOML, path CSV and
+    parameter TOML.  Each input must be accepted or refused with one clear error.  Exit 1
+    when a target broke."""
+    from roburoc_driver.errors import ConfigError
+
+    try:
+        from roburoc_driver.bench.fuzz import TARGETS, run_fuzz
+    except ImportError as exc:
+        raise ConfigError(
+            f"bench fuzz needs hypothesis (pip install roburoc[dev]): {exc}"
+        ) from None
+    names = [t.name for t in TARGETS]
+    unknown = [t for t in targets if t not in names]
+    if unknown:
+        raise ConfigError(f"unknown --target {unknown[0]!r}: choose from {', '.join(names)}")
+    if not 1 <= cases <= 10**8:
+        raise ConfigError("--cases must be in [1, 1e8]")
+    say = (lambda m: None) if as_json else (lambda m: click.echo(m, err=True))
+    rows = run_fuzz(cases, seed, targets, say)
+    total = {"cases": sum(r["cases"] for r in rows), "seconds": sum(r["seconds"] for r in rows)}
+    failed = [r for r in rows if r["failure"]]
+    if as_json:
+        print_json({"machine": machine(), "total": total, "targets": rows})
+    else:
+        click.echo(f"machine: {machine()}")
+        click.echo(
+            f"{total['cases']} cases in {total['seconds']:.1f} s, {len(failed)} targets failed"
+        )
+        for r in failed:
+            click.echo(f"FAILED {r['target']}: {r['failure']}")
+    if failed:
+        raise SystemExit(1)

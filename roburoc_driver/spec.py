@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path as FsPath
 
 from roburoc_driver.errors import ConfigError
 
@@ -35,3 +36,28 @@ def parse_spec(text: str, what: str) -> Spec:
             raise ConfigError(f"bad {what} {text!r}: expected key=value, got {part!r}")
         items[key.strip()] = value.strip()
     return Spec(name.strip(), items, text)
+
+
+MAX_INPUT_BYTES = 8 * 1024 * 1024  # scene/parameter TOML, path CSV: far above any real one
+
+
+def read_input(path: FsPath, what: str, limit: int = MAX_INPUT_BYTES) -> str:
+    """The text of an input file, its size checked by stat before anything is read (a 2 GB
+    file is one clear error, not a swap storm)."""
+    try:
+        size = path.stat().st_size
+        if size > limit:
+            raise ConfigError(
+                f"{what} {path}: {size} bytes, larger than the {limit // (1024 * 1024)} MiB "
+                "accepted"
+            )
+        with path.open("rb") as f:
+            data = f.read(limit + 1)  # a file that grew since the stat is still bounded
+    except OSError as exc:
+        raise ConfigError(f"cannot read {what} {path}: {exc.strerror}") from None
+    if len(data) > limit:
+        raise ConfigError(f"{what} {path}: larger than the {limit // (1024 * 1024)} MiB accepted")
+    try:
+        return data.decode()
+    except UnicodeDecodeError:
+        raise ConfigError(f"{what} {path}: not UTF-8 text") from None

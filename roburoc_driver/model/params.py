@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, get_type_hints
 
 from roburoc_driver.errors import ConfigError
+from roburoc_driver.spec import read_input
 
 
 @dataclass(frozen=True)
@@ -241,10 +242,7 @@ def default_params_path() -> Path:
 def load_params(path: str | Path | None = None) -> Params:
     """Load parameters from ``path`` (default: the shipped RobuROC6 file)."""
     p = Path(path) if path is not None else default_params_path()
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ConfigError(f"cannot read parameter file {p}: {exc.strerror}") from None
+    text = read_input(p, "parameter file")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import ClassVar
 
 from roburoc_driver.errors import ConfigError
-from roburoc_driver.spec import parse_spec
+from roburoc_driver.spec import parse_spec, read_input
 
 FRICTION_KEYS = {"mu": None, "patch_mu": None, "patch_x": 0.0, "patch_length": 0.0}
 BOX_LENGTH = 50.0  # m: the top of a step or the last stair runs on this far
@@ -251,9 +251,7 @@ def parse_scene(text: str, default_mu: float = 0.8) -> Scene:
     if text.endswith(".toml") or Path(text).is_file():
         path = Path(text)
         try:
-            data = tomllib.loads(path.read_text())
-        except OSError as exc:
-            raise ConfigError(f"cannot read scene file {path}: {exc.strerror}") from None
+            data = tomllib.loads(read_input(path, "scene file"))
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"scene file {path}: not valid TOML: {exc}") from None
         name = data.pop("scene", None)

@@ -15,7 +15,7 @@ from pathlib import Path as FsPath
 import numpy as np
 
 from roburoc_driver.errors import ConfigError
-from roburoc_driver.spec import parse_spec
+from roburoc_driver.spec import parse_spec, read_input
 
 PATH_KINDS = {
     "line": {"length": 5.0},
@@ -25,6 +25,8 @@ PATH_KINDS = {
     "lane-change": {"offset": 3.5, "length": 20.0, "transition": 8.0},
 }
 STEP = 0.02  # m between resampled points
+MAX_COORD = 1e4  # m: a CSV waypoint farther than this from the origin is refused
+MAX_LENGTH = 2e4  # m: 1e6 resampled points (16 MB) at most
 
 
 @dataclass(frozen=True)
@@ -138,9 +140,10 @@ def parse_path(spec: str) -> Path:
             return _from_xy(spec, np.column_stack([c * x + c * y, c * y - c * x]))
         if kind == "lane-change":
             w, length, tr = v["offset"], v["length"], v["transition"]
-            if not (abs(w) <= 50 and tr >= 1.0 and length >= tr + 0.2):
+            if not (abs(w) <= 50 and tr >= 1.0 and tr + 0.2 <= length <= 1000):
                 raise ConfigError(
-                    f"bad path {spec!r}: need transition >= 1 m and length > transition"
+                    f"bad path {spec!r}: need |offset| <= 50 m, transition >= 1 m and "
+                    "length in (transition, 1000] m"
                 )
             x = np.linspace(0.0, length, max(int(length / STEP), 50))
             x0 = (length - tr) / 2
@@ -167,10 +170,7 @@ def parse_path(spec: str) -> Path:
 
 
 def _from_csv(p: FsPath) -> Path:
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ConfigError(f"cannot read path file {p}: {exc.strerror}") from None
+    text = read_input(p, "path file")
     rows = []
     for lineno, row in enumerate(csv.reader(text.splitlines()), 1):
         if not row or row[0].strip().startswith("#"):
@@ -183,8 +183,8 @@ def _from_csv(p: FsPath) -> Path:
             raise ConfigError(
                 f"{p}:{lineno}: expected two numbers x,y, got {','.join(row)!r}"
             ) from None
-        if not (math.isfinite(x) and math.isfinite(y)):
-            raise ConfigError(f"{p}:{lineno}: coordinates must be finite")
+        if not (abs(x) <= MAX_COORD and abs(y) <= MAX_COORD):  # NaN fails too
+            raise ConfigError(f"{p}:{lineno}: coordinates must be finite, within {MAX_COORD:g} m")
         rows.append((x, y))
     if len(rows) < 2:
         raise ConfigError(f"{p}: a path needs at least two x,y rows")
@@ -201,5 +201,7 @@ def _smooth(pts: np.ndarray) -> np.ndarray:
     if len(pts) < 3:
         return pts
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    if s[-1] > MAX_LENGTH:  # checked before the dense resampling allocates length / STEP points
+        raise ConfigError(f"a path of {s[-1]:.0f} m: longer than the {MAX_LENGTH:g} m accepted")
     spline = CubicSpline(s, pts, axis=0, bc_type="natural")
     return spline(np.linspace(0.0, s[-1], max(int(s[-1] / STEP), 50)))

@@ -70,7 +70,10 @@ class PdoLayout:
             v = values[e.key]
             if not math.isfinite(v):  # never saturate a NaN or inf into a command
                 raise EncodeError(f"{self.name}.{e.key}: {v} is not a number that fits")
-            raw = round(v / e.factor) if e.factor != 1.0 else int(round(v))
+            q = v / e.factor
+            if not math.isfinite(q):  # a finite value beyond any raw (1e308 / 1e-4)
+                q = math.copysign(float(e.hi - e.lo + 1), q)
+            raw = round(q)
             if not e.lo <= raw <= e.hi:
                 if not clip:
                     raise EncodeError(
