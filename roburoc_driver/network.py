@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import can
 import canopen
+from canopen.network import MessageListener
 from canopen.sdo.exceptions import SdoError
 
 from roburoc_driver.errors import NetworkError
@@ -90,14 +91,14 @@ def expected_lengths(master_node_id: int) -> dict[int, frozenset[int]]:
     return out
 
 
-class FrameCheck(can.Listener):
+class FrameCheck(MessageListener):
     """The driver's receive gate, in place of canopen's ``MessageListener``: a frame on an
     id the network does not use (any extended id included), a frame of the wrong length on
     one it does, a remote or an error frame is counted per id and goes no further; the rest
     reach the subscribers (heartbeat, EMCY, TPDO, SDO client)."""
 
     def __init__(self, network: canopen.Network, lengths: dict[int, frozenset[int]]) -> None:
-        self.network = network
+        super().__init__(network)
         self.lengths = lengths
         self.counts: dict[str, Counter[str]] = {
             k: Counter() for k in ("unused_ids", "bad_length", "remote", "extended")
@@ -190,6 +191,7 @@ class Master:
             self.network.subscribe(COB_EMCY + spec.node_id, self._on_emcy)
         self.network.notifier = can.Notifier(bus, self.network.listeners, 0.5)
         self._next_heartbeat = 0.0
+        self._latch = False  # set when every node reported OPERATIONAL after the start
         self.tolerance = 1.0  # heartbeat limits x this (lockstep: see Master.for_lockstep)
 
     @property
@@ -208,7 +210,11 @@ class Master:
         h = self.health[can_id - COB_HEARTBEAT]
         if not data:
             return
-        h.nmt_state = data[0] & 0x7F  # bit 7: the toggle bit of node guarding
+        state = data[0] & 0x7F  # bit 7: the toggle bit of node guarding
+        if not (self._latch and h.nmt_state not in (None, NmtState.OPERATIONAL)):
+            # Once running, a node that announced another state stays reported in it (until
+            # the next boot): the next heartbeat must not hide it before a tick has looked.
+            h.nmt_state = state
         h.last_heartbeat = time.monotonic()
         if data[0] == NmtState.INITIALISING:  # the boot-up message
             h.booted = True
@@ -282,6 +288,7 @@ class Master:
     ) -> None:
         """Reset, wait for all boot-ups, check identities, configure by SDO, start."""
         deadline = time.monotonic() + self.params.bus.boot_timeout_s
+        self._latch = False
         for h in self.health.values():
             h.booted = False
         while True:
@@ -326,6 +333,7 @@ class Master:
             raise NetworkError(
                 "nodes did not report OPERATIONAL after the start: " + ", ".join(late)
             )
+        self._latch = True
         progress("boot: all nodes OPERATIONAL")
 
     def _sdo(self, spec: NodeSpec, what: str, fn: Callable[[], object]) -> object:

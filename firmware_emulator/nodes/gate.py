@@ -15,13 +15,14 @@ from collections import Counter
 from typing import Any
 
 import can
+from canopen.network import MessageListener
 
 log = logging.getLogger(__name__)
 
 
-class Gate(can.Listener):
+class Gate(MessageListener):
     def __init__(self, network: Any) -> None:
-        self.network = network
+        super().__init__(network)
         self.counters: Counter[str] = Counter()
 
     def on_message_received(self, msg: can.Message) -> None:
