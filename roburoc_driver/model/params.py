@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, get_type_hints
 
 from roburoc_driver.errors import ConfigError
+from roburoc_driver.spec import read_input
 
 
 @dataclass(frozen=True)
@@ -114,6 +115,8 @@ class Bus:
     boot_timeout_s: float
     sdo_timeout_s: float
     default_remote_port: int
+    comm_emcy_limit: int  # communication EMCY tolerated within comm_emcy_window_s
+    comm_emcy_window_s: float
 
 
 @dataclass(frozen=True)
@@ -222,6 +225,8 @@ def _validate(p: Params) -> None:
         "physics.dt": p.physics.dt,
         "loop.rate_hz": p.loop.rate_hz,
         "drive.watchdog_s": p.drive.watchdog_s,
+        "bus.comm_emcy_limit": p.bus.comm_emcy_limit,
+        "bus.comm_emcy_window_s": p.bus.comm_emcy_window_s,
     }
     for key, value in positive.items():
         if not value > 0:
@@ -237,10 +242,7 @@ def default_params_path() -> Path:
 def load_params(path: str | Path | None = None) -> Params:
     """Load parameters from ``path`` (default: the shipped RobuROC6 file)."""
     p = Path(path) if path is not None else default_params_path()
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ConfigError(f"cannot read parameter file {p}: {exc.strerror}") from None
+    text = read_input(p, "parameter file")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
