@@ -36,6 +36,7 @@ import numba
 import numpy as np
 
 OPTIMAL, INFEASIBLE, RUNAWAY, ITERATION_LIMIT, RUNAWAY_PHASE1 = 0, 1, 2, 3, 4
+NOT_USED = -1  # internal: the warm start is not inside the cones and limits
 
 DEC_TOL = 1e-13  # squared decrement, relative to max(1, Psi), ending a face (Psi - Psi* ~ dec / 2)
 QUAD_REGION = 1e-9  # squared decrement below which a full step is taken without Armijo test
@@ -47,10 +48,13 @@ CENTRED = 1e-6  # phase I: squared decrement of a centred point
 PH1_GAP = 1e-10  # phase I: gap nu / tau below which no margin is left
 T_STEP = 10.0  # growth of the quadratic term's weight along the cold-start path
 WARM_T0 = 1e-2  # quadratic weight where the path starts from a moved warm start
+WARM_STEPS = 8  # infeasible-start Newton steps allowed to reach G f = g from a warm start
+WARM_BUDGET = 40  # Newton steps in all for a warm start before it is given up
 NU_END = 1e-4  # weight of the limits' barrier where the cold-start path hands over
 PH1_RADIUS = 1e7  # phase I keeps |f| / S below this (barrier): bounded, so it cannot run
 # away along a cone's boundary (internal forces growing in the null space) instead of
 # lowering s; a feasible point needing forces 1e7 times the load scale is not one to use.
+_NONE = np.zeros(0)
 
 
 @numba.njit(cache=True)
@@ -308,10 +312,10 @@ def _chol_solve(C, q, rhs, out):
 
 
 @numba.njit(cache=True)
-def _direction(H, grad, q, A, na, C, dz, lam, Y, h, Sm, rhs):
-    """Newton step on the face ``A dz = 0`` (first ``na`` rows of A) with its multipliers:
-    ``H dz + A^T lam = -grad``, by the Schur complement ``A H^-1 A^T``.  Returns the squared
-    decrement ``-grad . dz``, or -1.0 when a factorisation fails."""
+def _direction(H, grad, q, A, na, C, dz, lam, Y, h, Sm, rhs, cA):
+    """Newton step on the face ``A dz = cA`` (first ``na`` rows of A; ``cA`` empty: 0) with its
+    multipliers: ``H dz + A^T lam = -grad``, by the Schur complement ``A H^-1 A^T``.  Returns
+    the squared decrement ``-grad . dz``, or -1.0 when a factorisation fails."""
     for r in range(q):
         for c in range(r, q):
             C[r, c] = H[r, c]
@@ -332,7 +336,7 @@ def _direction(H, grad, q, A, na, C, dz, lam, Y, h, Sm, rhs):
             t = 0.0
             for r in range(q):
                 t -= A[i, r] * h[r]
-            rhs[i] = t
+            rhs[i] = t - cA[i] if cA.shape[0] > 0 else t
         if not _cholesky(Sm, na):
             return -1.0
         _chol_solve(Sm, na, rhs, lam)
@@ -470,7 +474,7 @@ def _center(z, f, N, Bt, Ln, LN, bn, face, d, mu, w2, nu, max_iter, iters, wk):
         for j in range(na):
             for r in range(p):
                 A[j, r] = Wsg[j] * LN[W[j], r]
-        dec = _direction(H, grad, p, A, na, C, dz, lam, Y, h, Sm, rhs)
+        dec = _direction(H, grad, p, A, na, C, dz, lam, Y, h, Sm, rhs, _NONE)
         if dec < 0.0:
             return ITERATION_LIMIT, iters, na  # rounding broke a factorisation
         if nu > 0.0 and dec < 0.25:
@@ -566,7 +570,7 @@ def _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, near, max_iter, iters, wk):
         _assemble_limits(Lf, s, LN, bn, 1.0, q, H, grad)
         _assemble_norm(f, N, p, H, grad)
         grad[p] += tau
-        dec = _direction(H, grad, q, A, 0, C, dz, lam, Y, h, Sm, rhs)
+        dec = _direction(H, grad, q, A, 0, C, dz, lam, Y, h, Sm, rhs, _NONE)
         if dec < 0.0:  # rounding broke the factorisation: a feasible point will do
             return _ph1_fallback(f, Lf, bn, d, mu), iters
         if dec < CENTRED:  # centred: certify, or tighten
@@ -739,6 +743,95 @@ def _start(z, f, f0, N, Ln, LN, bn, ws, d, mu, face, wk):
 
 
 @numba.njit(cache=True)
+def _add_hess_times(f, v, Bt, d, mu, wv, Pt, c3, out):
+    """out += N^T H v, H the Hessian of psi in f at the point ``_assemble`` last saw (its
+    ``wv``, ``Pt``, ``c3``): ``Bt diag(wv) x + Pt diag(c3) (a_i . x_i)``, x = v, normals * mu."""
+    p, n = Bt.shape
+    for i in range(n // d):
+        o = i * d
+        u = mu * f[o + d - 1]
+        t = -u * mu * v[o + d - 1]
+        for a in range(d - 1):
+            t += f[o + a] * v[o + a]
+        t *= c3[i]
+        for r in range(p):
+            out[r] += Pt[r, i] * t
+    for j in range(n):
+        x = wv[j] * (mu * v[j] if j % d == d - 1 else v[j])
+        for r in range(p):
+            out[r] += Bt[r, j] * x
+
+
+@numba.njit(cache=True)
+def _infeasible_newton(z, f, delta, N, Bt, Ln, LN, bn, face, d, mu, w2, iters, wk):
+    """Infeasible-start Newton (Boyd & Vandenberghe 10.3) from f inside the cones and limits
+    but off ``G f = g`` by ``-delta`` (a row-space vector): step ``df = delta + N dz``, dz the
+    reduced Newton step with the gradient shifted by ``N^T H delta`` and the working set's
+    limits reached exactly; backtracking keeps f inside the cones, a limit that blocks joins
+    the working set, and the residual shrinks by (1 - alpha).  Returns ``(feasible, iters,
+    na)``: feasible once a full step is taken."""
+    H, grad, C, dz, lam, Y, h, Sm, rhs, A, wv, gv, Pt, c3, df, ft = wk
+    W, Wsg, inW, na = face
+    n, p = N.shape
+    cA = np.zeros(max(bn.shape[0], 1))
+    for _ in range(WARM_STEPS):
+        _assemble(f, 0.0, p, Bt, d, mu, w2, H, grad, wv, gv, Pt, c3)
+        _add_hess_times(f, delta, Bt, d, mu, wv, Pt, c3, grad)
+        for j in range(na):
+            for r in range(p):
+                A[j, r] = Wsg[j] * LN[W[j], r]
+            cA[j] = bn[W[j]] - Wsg[j] * (Ln[W[j]] @ f + Ln[W[j]] @ delta)
+        if _direction(H, grad, p, A, na, C, dz, lam, Y, h, Sm, rhs, cA[:na]) < 0.0:
+            return False, iters, na
+        df[:] = N @ dz[:p] + delta
+        amax, jb, sb = _blocking(f, df, Ln, bn, inW, 1.0)
+        alpha = amax
+        for _ in range(40):
+            ft[:] = f + alpha * df
+            if psi(ft, d, mu, 0.0, 0.0) < np.inf:
+                break
+            alpha *= 0.5
+        iters += 1
+        if not psi(ft, d, mu, 0.0, 0.0) < np.inf or (alpha == 0.0 and jb < 0):
+            return False, iters, na
+        f[:] = ft
+        z[:p] += alpha * dz[:p]
+        delta *= 1.0 - alpha
+        if jb >= 0 and alpha == amax:
+            W[na], Wsg[na], inW[jb] = jb, sb, True
+            na += 1
+        if alpha == 1.0:
+            return True, iters, na
+    return False, iters, na
+
+
+@numba.njit(cache=True)
+def _warm(z, f, f0, N, Bt, Ln, LN, bn, face, ws, d, mu, w2, max_iter, wk):
+    """From a warm start inside the cones and limits: infeasible-start Newton onto G f = g,
+    then Newton with the active set at the final weight (at most ``WARM_BUDGET`` steps in
+    all).  Returns ``(status, iters, na)``: NOT_USED when the warm start is outside, and
+    ITERATION_LIMIT below ``max_iter`` when it failed (the caller starts again without it)."""
+    W, Wsg, inW = face
+    n, p = N.shape
+    if not _admissible(ws, Ln, bn, d, mu):
+        return NOT_USED, 0, 0
+    delta = np.empty(n)
+    _set_point(z, delta, f0, N, ws)
+    zt, ft = z.copy(), ws.copy()
+    na = _guess_face(zt, ft, N, Ln, LN, bn, W, Wsg, inW, wk)  # which limits, not the move
+    delta -= ws
+    f[:] = ws
+    ok, iters, na = _infeasible_newton(
+        z, f, delta, N, Bt, Ln, LN, bn, (W, Wsg, inW, na), d, mu, w2, 0, wk
+    )
+    f[:] = f0 + N @ z  # on G f = g: the rounding the steps left is removed
+    if not (ok and _admissible(f, Ln, bn, d, mu)):
+        return ITERATION_LIMIT, iters, 0
+    budget = min(max_iter, WARM_BUDGET)
+    return _center(z, f, N, Bt, Ln, LN, bn, (W, Wsg, inW, na), d, mu, w2, 0.0, budget, iters, wk)
+
+
+@numba.njit(cache=True)
 def _work(n, p, nl, d):
     q = p + 1
     return (
@@ -796,15 +889,26 @@ def solve(G, g, mu, w, d, ws, L, b, max_iter, f_out, lam_out, info):
     wk = _work(n, p, nl, d)
     z, f = np.zeros(p), np.empty(n)
     W, Wsg, inW = np.zeros(nl, np.int64), np.zeros(nl), np.zeros(nl, np.bool_)
+    w2 = (w * S) ** 2
+    iters = 0
+    if ws.shape[0] == n and np.all(np.isfinite(ws)):
+        status, iters, na = _warm(
+            z, f, f0, N, Bt, Ln, LN, bn, (W, Wsg, inW), ws / S, d, mu, w2, max_iter, wk
+        )
+        if status != NOT_USED and (status != ITERATION_LIMIT or iters >= max_iter):
+            return _finish(
+                status, f, S, W, Wsg, wk[4], lnorm, na, iters, d, mu, w, f_out, lam_out, info
+            )
+        inW[:] = False
+        if status != NOT_USED:  # inside the cones and limits, yet it failed: a cold start
+            ws = np.empty(0)
     ok, na, near = _start(z, f, f0, N, Ln, LN, bn, ws / S, d, mu, (W, Wsg, inW), wk)
     moved = ws.shape[0] == n and not (near and ok)
-    iters = 0
     if not ok:
-        status, iters = _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, near, max_iter, 0, wk)
-        info[0] = iters
+        status, iters = _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, near, max_iter, iters, wk)
         if status != OPTIMAL:
+            info[0] = iters
             return status
-    w2 = (w * S) ** 2
     t = min(1.0, 1.0 / max(w2, 1e-300))  # the cold-start path ...
     if moved:  # ... shortened from a warm start that had to be moved
         t = max(t, WARM_T0)
@@ -812,11 +916,17 @@ def solve(G, g, mu, w, d, ws, L, b, max_iter, f_out, lam_out, info):
     status, iters, na = _phase2(
         z, f, N, Bt, Ln, LN, bn, (W, Wsg, inW, na), d, mu, w2, t, max_iter, iters, wk
     )
+    return _finish(status, f, S, W, Wsg, wk[4], lnorm, na, iters, d, mu, w, f_out, lam_out, info)
+
+
+@numba.njit(cache=True)
+def _finish(status, f, S, W, Wsg, lam, lnorm, na, iters, d, mu, w, f_out, lam_out, info):
+    """Write the answer in the caller's units; returns the status."""
     info[0] = iters
     if status == OPTIMAL:
-        for i in range(n):
+        for i in range(f.shape[0]):
             f_out[i] = S * f[i]
         for j in range(na):
-            lam_out[W[j]] = Wsg[j] * wk[4][j] / (S * lnorm[W[j]])
+            lam_out[W[j]] = Wsg[j] * lam[j] / (S * lnorm[W[j]])
         info[1] = psi(f_out, d, mu, w * w, 0.0)
     return status
