@@ -45,6 +45,7 @@ RUNAWAY_SCALE = 1e9  # |f| / S beyond which the iterates are running away
 MULT_TOL = 1e-9  # multipliers above -MULT_TOL * (1 + max |lambda|) count as non-negative
 RANK_TOL = 1e-12  # pivot below which (rows unit length) G is taken as rank deficient
 CENTRED = 1e-6  # phase I: squared decrement of a centred point
+PH1_LOOSE = 0.25  # phase I: squared decrement of a loosely centred point
 PH1_GAP = 1e-10  # phase I: gap nu / tau below which no margin is left
 T_STEP = 10.0  # growth of the quadratic term's weight along the cold-start path
 WARM_T0 = 1e-2  # quadratic weight where the path starts from a moved warm start
@@ -443,8 +444,9 @@ def _phase2(z, f, N, Bt, Ln, LN, bn, face, d, mu, w2, t, max_iter, iters, wk):
     W, Wsg, inW, na = face
     nu = 1.0 if (t < 1.0 and bn.shape[0] > 0) else 0.0
     while t < 1.0 or nu > NU_END:
+        face = (W, Wsg, inW, na)
         status, iters, na = _center(
-            z, f, N, Bt, Ln, LN, bn, (W, Wsg, inW, na), d, mu, w2 * t, nu, max_iter, iters, wk
+            z, f, N, Bt, Ln, LN, bn, face, d, mu, w2 * t, nu, True, max_iter, iters, wk
         )
         if status != OPTIMAL:
             return status, iters, na
@@ -452,14 +454,15 @@ def _phase2(z, f, N, Bt, Ln, LN, bn, face, d, mu, w2, t, max_iter, iters, wk):
             t = min(1.0, t * T_STEP)
         else:
             nu *= 0.1
-    return _center(z, f, N, Bt, Ln, LN, bn, (W, Wsg, inW, na), d, mu, w2, 0.0, max_iter, iters, wk)
+    face = (W, Wsg, inW, na)
+    return _center(z, f, N, Bt, Ln, LN, bn, face, d, mu, w2, 0.0, False, max_iter, iters, wk)
 
 
 @numba.njit(cache=True)
-def _center(z, f, N, Bt, Ln, LN, bn, face, d, mu, w2, nu, max_iter, iters, wk):
-    """Newton on ``psi(., w2)``: with ``nu = 0`` and the active set to KKT; with ``nu > 0``
-    and the limits as a barrier of weight nu to a loosely centred point (squared decrement
-    below 0.25)."""
+def _center(z, f, N, Bt, Ln, LN, bn, face, d, mu, w2, nu, loose, max_iter, iters, wk):
+    """Newton on ``psi(., w2)``, plus with ``nu > 0`` the limits as a barrier of weight nu
+    (else the active set): to KKT, or with ``loose`` (a stage of the path) to a loosely
+    centred point (squared decrement below 0.25)."""
     H, grad, C, dz, lam, Y, h, Sm, rhs, A, wv, gv, Pt, c3, df, ft = wk
     W, Wsg, inW, na = face
     n, p = N.shape
@@ -477,7 +480,7 @@ def _center(z, f, N, Bt, Ln, LN, bn, face, d, mu, w2, nu, max_iter, iters, wk):
         dec = _direction(H, grad, p, A, na, C, dz, lam, Y, h, Sm, rhs, _NONE)
         if dec < 0.0:
             return ITERATION_LIMIT, iters, na  # rounding broke a factorisation
-        if nu > 0.0 and dec < 0.25:
+        if loose and dec < 0.25:
             return OPTIMAL, iters, na
         for i in range(n):
             t = 0.0
@@ -573,10 +576,13 @@ def _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, near, max_iter, iters, wk):
         dec = _direction(H, grad, q, A, 0, C, dz, lam, Y, h, Sm, rhs, _NONE)
         if dec < 0.0:  # rounding broke the factorisation: a feasible point will do
             return _ph1_fallback(f, Lf, bn, d, mu), iters
-        if dec < CENTRED:  # centred: certify, or tighten
+        # Centred: certify, or tighten; tightened already when loosely centred if no
+        # certificate is in sight (only a centred point certifies).
+        certify = s - 2.0 * nu / tau > 0.0 or nu / tau < PH1_GAP
+        if dec < CENTRED or (dec < PH1_LOOSE and s >= 0.0 and not certify):
             if s < 0.0:
                 return OPTIMAL, iters
-            if s - 2.0 * nu / tau > 0.0 or nu / tau < PH1_GAP:
+            if certify:
                 return INFEASIBLE, iters
             tau *= 20.0
             val = _ph1_value(f, s, Lf, tau, bn, d, mu)
@@ -828,7 +834,8 @@ def _warm(z, f, f0, N, Bt, Ln, LN, bn, face, ws, d, mu, w2, max_iter, wk):
     if not (ok and _admissible(f, Ln, bn, d, mu)):
         return ITERATION_LIMIT, iters, 0
     budget = min(max_iter, WARM_BUDGET)
-    return _center(z, f, N, Bt, Ln, LN, bn, (W, Wsg, inW, na), d, mu, w2, 0.0, budget, iters, wk)
+    face = (W, Wsg, inW, na)
+    return _center(z, f, N, Bt, Ln, LN, bn, face, d, mu, w2, 0.0, False, budget, iters, wk)
 
 
 @numba.njit(cache=True)
