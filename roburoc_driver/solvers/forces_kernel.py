@@ -47,6 +47,7 @@ RANK_TOL = 1e-12  # pivot below which (rows unit length) G is taken as rank defi
 CENTRED = 1e-6  # phase I: squared decrement of a centred point
 PH1_LOOSE = 0.25  # phase I: squared decrement of a loosely centred point
 PH1_GAP = 1e-10  # phase I: gap nu / tau below which no margin is left
+PH1_TAU_STEP = 50.0  # phase I: growth of tau between centrings
 T_STEP = 10.0  # growth of the quadratic term's weight along the cold-start path
 WARM_T0 = 1e-2  # quadratic weight where the path starts from a moved warm start
 WARM_STEPS = 8  # infeasible-start Newton steps allowed to reach G f = g from a warm start
@@ -584,7 +585,7 @@ def _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, near, max_iter, iters, wk):
                 return OPTIMAL, iters
             if certify:
                 return INFEASIBLE, iters
-            tau *= 20.0
+            tau *= PH1_TAU_STEP
             val = _ph1_value(f, s, Lf, tau, bn, d, mu)
             continue
         for i in range(n):
