@@ -552,10 +552,10 @@ def _ph1_fallback(f, Lf, bn, d, mu):
 
 @numba.njit(cache=True)
 def _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, near, max_iter, iters, wk):
-    """Barrier method on ``min s``: a strictly feasible (z, f), or the verdict.  ``near``
-    (a warm start just outside): a small initial s, a heavy tau and the first s < 0 accepted,
-    so the point found stays near the warm start.  Returns ``(status, iterations)`` with
-    OPTIMAL meaning "feasible point found"."""
+    """Barrier method on ``min s``: a strictly feasible (z, f), or the verdict; the first
+    s < 0 is accepted (phase II's path centres it).  ``near`` (a warm start just outside): a
+    small initial s and a heavy tau, so the point found stays near the warm start.  Returns
+    ``(status, iterations)`` with OPTIMAL meaning "feasible point found"."""
     H, grad, C, dz, lam, Y, h, Sm, rhs, A, wv, gv, Pt, c3, df, ft = wk
     n, p = N.shape
     q, nl = p + 1, bn.shape[0]
@@ -615,7 +615,7 @@ def _phase1(z, f, N, Bt, Ln, LN, bn, d, mu, near, max_iter, iters, wk):
         s += alpha * dz[p]
         for r in range(p):
             z[r] += alpha * dz[r]
-        if s < 0.0 and (near or dec < 0.25 or s < -0.5):
+        if s < 0.0:
             return OPTIMAL, iters
         if abs(s) > RUNAWAY_SCALE or np.max(np.abs(f)) > RUNAWAY_SCALE:
             return RUNAWAY_PHASE1, iters
