@@ -20,12 +20,13 @@ import time
 import numpy as np
 
 from roburoc_driver.solvers import forces_kernel as _k
+from roburoc_driver.solvers import forces_newton as _c  # the verdict codes
 
 MAX_ITER = 200  # Newton steps per call, phase I and II together (tests lower it)
 _STATUS = {
-    _k.OPTIMAL: "optimal",
-    _k.INFEASIBLE: "infeasible",
-    _k.ITERATION_LIMIT: "iteration_limit",
+    _c.OPTIMAL: "optimal",
+    _c.INFEASIBLE: "infeasible",
+    _c.ITERATION_LIMIT: "iteration_limit",
 }
 _NO_WS = np.zeros(0)
 COMPILE_TIME_S: float | None = None  # wall time of the first (compiling or cache-loading) call
@@ -55,9 +56,13 @@ def solve(
     ws = _NO_WS if warm_start is None else warm_start
     budget = MAX_ITER if max_iter is None else max_iter
     code = _k.solve(G, g, mu, w, d, ws, L, b, budget, f, lam, info)
-    if code in (_k.RUNAWAY, _k.RUNAWAY_PHASE1):
-        interior = code == _k.RUNAWAY_PHASE1  # feasibility not known yet: v must show it
+    if code in (_c.RUNAWAY, _c.RUNAWAY_PHASE1, _c.STALLED):
+        # RUNAWAY_PHASE1: feasibility not known yet, so v must show it; RUNAWAY and STALLED
+        # (Newton gave up early) start from a feasible point, where any recession will do.
+        interior = code == _c.RUNAWAY_PHASE1
         v = recession_direction(G, mu, w, d, L, interior)
+        if v is None and w == 0.0 and d == 3:  # the 16-gon misses a sliver of each cone
+            v = exact_recession_direction(G, mu, L, interior)
         status = "unbounded" if v is not None else None
         return status or "iteration_limit", np.zeros(n), int(info[0]), -math.inf, lam * 0.0
     return _STATUS[code], f, int(info[0]), float(info[1]), lam
@@ -111,6 +116,31 @@ def recession_direction(
     if res.status != 0 or (interior and not res.x[n] > 1e-9):
         return None
     return res.x[:n]
+
+
+def exact_recession_direction(
+    G: np.ndarray, mu: float, L: np.ndarray | None, interior: bool
+) -> np.ndarray | None:
+    """``recession_direction`` for spatial cones at ``w = 0`` on the exact (round) cones: a
+    second-order cone program (cvxpy + Clarabel), used only when the polygon LP found none
+    after a runaway, so its cost never reaches the loop's ticks."""
+    import cvxpy as cp
+
+    n = G.shape[1]
+    v, margin = cp.Variable(n), cp.Variable()
+    cons = [G @ v == 0, cp.sum(v[2::3]) == 1, margin <= 1]
+    if L is not None and L.shape[0]:
+        cons.append(L @ v == 0)
+    cons += [cp.norm(v[i : i + 2]) + margin <= mu * v[i + 2] for i in range(0, n, 3)]
+    problem = cp.Problem(cp.Maximize(margin), cons)
+    try:
+        problem.solve(solver=cp.CLARABEL)
+    except cp.SolverError:
+        return None
+    if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or margin.value is None:
+        return None
+    ok = margin.value > 1e-9 if interior else margin.value > -1e-9
+    return np.asarray(v.value, dtype=float) if ok else None
 
 
 def warm_up() -> float:

@@ -7,8 +7,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 MAX_FILE, MAX_FUNCTION = 600, 80
-# The fast solver's unrolled numeric kernel (owned by the contact-force solver rewrite).
-EXEMPT = {("roburoc_driver/solvers/forces_fast.py", "_kernel")}
+EXEMPT: set[tuple[str, str]] = set()  # (file, function) allowed past the limit: none
 
 
 def _sources() -> list[Path]:
