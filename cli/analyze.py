@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path as FsPath
 
 import click
 
 from cli.common import handle_errors, params_option, parse_list, print_json
+from cli.sweeps import cluster_spec, run_cli_sweep, sweep_dir, sweep_options
 
 
 @click.group()
@@ -31,20 +30,20 @@ def analyze() -> None:
     help="Comma-separated controllers (see `roburoc sim --help`).",
 )
 @params_option
-@click.option("--jobs", type=int, default=None, help="Parallel runs (default: CPU cores).")
+@sweep_options
 @click.option("--json", "as_json", is_flag=True, help="A JSON list of rows.")
 @click.option(
     "--out",
     metavar="DIR",
     default=None,
-    help="Runs and tracking.png here (default runs/tracking-<timestamp>).",
+    help="Runs, results.jsonl and tracking.png here (default runs/tracking-<timestamp>).",
 )
 @click.option(
     "--bus",
     metavar="SPEC",
     default=None,
-    help="socketcan:CHANNEL or remote:ws://127.0.0.1:PORT, one run at a time "
-    "(default: a private port per run, runs in parallel).",
+    help="socketcan:CHANNEL or remote:ws://127.0.0.1:PORT, one run at a time on one embedded "
+    "worker (default: a free loopback port per run, runs in parallel).",
 )
 @handle_errors
 def tracking(
@@ -54,17 +53,20 @@ def tracking(
     controllers: str,
     params_file: str | None,
     jobs: int | None,
+    scheduler: str | None,
+    scheduler_file: str | None,
+    resume: str | None,
     as_json: bool,
     out: str | None,
     bus: str | None,
 ) -> None:
     """Each controller at each speed in lockstep on the same scene and path; lateral and
     heading error, torque total variation (chattering) and completion from ground truth; a
-    PNG overlays the true paths."""
+    PNG overlays the true paths. Trials run on Dask (see README, "Sweeps")."""
     from roburoc_driver.control.registry import check_controller
-    from roburoc_driver.errors import ConfigError
-    from roburoc_driver.experiments.simrun import make_run_dir
-    from roburoc_driver.experiments.tracking import tracking_run
+    from roburoc_driver.errors import ConfigError, RoburocError
+    from roburoc_driver.experiments.sweep import single
+    from roburoc_driver.experiments.tracking import tracking_trial
     from roburoc_driver.model.params import load_params
     from roburoc_driver.model.terrain import parse_scene
     from roburoc_driver.planning.paths import parse_path
@@ -79,40 +81,48 @@ def tracking(
     names = [c.strip() for c in controllers.split(",") if c.strip()]
     for c in names:
         check_controller(c)
-    n_jobs = jobs or os.cpu_count() or 1
+    spec = cluster_spec(jobs, scheduler, scheduler_file)
     if bus:
         from roburoc_driver.experiments.simrun import choose_bus
 
         choose_bus(bus)  # validated now, not in a worker
-        n_jobs = 1  # one named bus: runs in parallel would hear each other's nodes
-    if n_jobs < 1:
-        raise ConfigError("--jobs must be >= 1")
-    base = make_run_dir(out, "tracking-")
-    tasks = [(c, v) for c in names for v in speed_list]
-    rows = []
-    with ProcessPoolExecutor(max_workers=n_jobs) as pool:
-        futures = {
-            pool.submit(
-                tracking_run, params_file, scene, path_spec, c, v, str(base / f"{c}-{v:g}"), bus
-            ): (c, v)
-            for c, v in tasks
-        }
-        with click.progressbar(
-            length=len(futures), label="runs", file=click.get_text_stream("stderr")
-        ) as bar:
-            for fut in as_completed(futures):
-                rows.append(fut.result())
-                bar.update(1)
+        if spec.scheduler or spec.scheduler_file:
+            raise ConfigError("--bus runs one trial at a time here: not with --scheduler")
+        spec = type(spec)(1)  # one named bus: runs in parallel would hear each other's nodes
+    base = sweep_dir(out, resume, "tracking-")
+    chains = [
+        single(tracking_trial(params_file, scene, path_spec, c, v, str(base / f"{c}-{v:g}"), bus))
+        for c in names
+        for v in speed_list
+    ]
+    outcome = run_cli_sweep(
+        chains, base, spec, params_file, resume is not None, as_json, len(chains)
+    )
+    rows = [
+        {**r["result"], "worker": r["worker"]}
+        if "result" in r
+        else {**r["inputs"], "error": r["error"], "worker": r.get("worker")}
+        for r in outcome.results
+    ]
     rows.sort(key=lambda r: (names.index(r["controller"]), r["speed"]))
-    _plot(rows, path, base / "tracking.png", scene)
+    _plot([r for r in rows if "error" not in r], path, base / "tracking.png", scene)
     if as_json:
         print_json(rows)
-        return
+    else:
+        _table(rows, base)
+    if outcome.failed:
+        raise RoburocError(f"{outcome.failed} trial(s) failed (rows in {base}/results.jsonl)")
+
+
+def _table(rows: list[dict], base: FsPath) -> None:
     click.echo(
         f"{'controller':<14} {'speed':>5} {'lat rms m':>9} {'lat max m':>9} "
         f"{'head rms':>8} {'torque TV':>9} completed"
     )
     for r in rows:
+        if "error" in r:
+            click.echo(f"{r['controller']:<14} {r['speed']:>5g} error: {r['error']}")
+            continue
         click.echo(
             f"{r['controller']:<14} {r['speed']:>5g} {r['lateral_error_rms_m']:>9.3f} "
             f"{r['lateral_error_max_m']:>9.3f} {r['heading_error_rms_rad']:>8.3f} "

@@ -7,7 +7,8 @@ from pathlib import Path as FsPath
 
 import click
 
-from cli.common import handle_errors, params_option, print_json
+from cli.common import handle_errors, params_option, parse_list, print_json
+from cli.sweeps import cluster_spec, run_cli_sweep, sweep_dir, sweep_options
 from roburoc_driver.control.registry import controller_names
 
 
@@ -39,52 +40,103 @@ def plot_traction(run_dir: FsPath, mu: float, title: str, out: FsPath) -> None:
 
 
 @click.command("step")
-@click.option("--height", type=float, required=True, help="Step height, m.")
-@click.option("--mu", type=float, default=0.8, show_default=True, help="Ground friction.")
+@click.option(
+    "--height", "heights", required=True, metavar="LIST", help="Step heights, m: 0.1 or 0.1,0.15."
+)
+@click.option(
+    "--mu", "mus", default="0.8", show_default=True, metavar="LIST", help="Ground frictions."
+)
 @click.option(
     "--controller",
-    type=click.Choice(controller_names(crossing=True)),
+    "controllers",
     default="optimal",
     show_default=True,
+    metavar="LIST",
+    help=f"Comma-separated: {', '.join(controller_names(crossing=True))}.",
 )
 @params_option
-@click.option("--json", "as_json", is_flag=True, help="One JSON object.")
+@sweep_options
+@click.option("--json", "as_json", is_flag=True, help="One JSON object (a list for several).")
 @click.option(
-    "--out", metavar="DIR", default=None, help="Run and step.png here (default runs/step-<ts>)."
+    "--out", metavar="DIR", default=None, help="Runs and PNGs here (default runs/step-<ts>)."
 )
 @handle_errors
 def step(
-    height: float,
-    mu: float,
-    controller: str,
+    heights: str,
+    mus: str,
+    controllers: str,
     params_file: str | None,
+    jobs: int | None,
+    scheduler: str | None,
+    scheduler_file: str | None,
+    resume: str | None,
     as_json: bool,
     out: str | None,
 ) -> None:
-    """One lockstep crossing of step:height=H,x=2,mu=M on line:length=5: crossed (the rear
-    wheel got past the edge by ground truth, no safe stop) and the largest |f_T/f_N| of each
-    wheel while loaded, plus a PNG of the traction ratios over time."""
-    from roburoc_driver.errors import ConfigError
+    """Lockstep crossings of step:height=H,x=2,mu=M on line:length=5 (every height x mu x
+    controller a Dask trial): crossed (the rear wheel got past the edge by ground truth, no
+    safe stop) and the largest |f_T/f_N| of each wheel while loaded, plus a PNG of the
+    traction ratios over time per crossing."""
+    from roburoc_driver.errors import ConfigError, RoburocError
+    from roburoc_driver.experiments.step_runs import crossing_trial
+    from roburoc_driver.experiments.sweep import single
 
-    if not (math.isfinite(height) and 0.0 <= height <= 1.0):
+    h_list = parse_list(heights, "--height")
+    mu_list = parse_list(mus, "--mu")
+    if not all(math.isfinite(h) and 0.0 <= h <= 1.0 for h in h_list):
         raise ConfigError("--height must be in [0, 1] m")
-    if not (math.isfinite(mu) and 0.0 < mu <= 3.0):
+    if not all(math.isfinite(m) and 0.0 < m <= 3.0 for m in mu_list):
         raise ConfigError("--mu must be in (0, 3]")
-    from roburoc_driver.experiments.simrun import make_run_dir
-    from roburoc_driver.experiments.step_runs import run_crossing
-
-    d = make_run_dir(out, "step-")
-    row = run_crossing(params_file, height, mu, controller, str(d / "run"))
-    png = d / "step.png"
-    title = f"{controller}: {height:g} m step (h/r = {row['h_over_r']:.2f}), mu = {mu:g}"
-    plot_traction(FsPath(row["run_dir"]), mu, title, png)
-    row["png"] = str(png)
+    names = [c.strip() for c in controllers.split(",") if c.strip()]
+    known = controller_names(crossing=True)
+    if not names or any(c not in known for c in names):
+        raise ConfigError(f"--controller: choose from {', '.join(known)}")
+    spec = cluster_spec(jobs, scheduler, scheduler_file)
+    d = sweep_dir(out, resume, "step-")
+    grid = [(h, m, c) for c in names for m in mu_list for h in h_list]
+    one = len(grid) == 1
+    dirs = ["run" if one else f"{c}-mu{m:g}-h{h:g}" for h, m, c in grid]
+    chains = [
+        single(crossing_trial(params_file, h, m, c, str(d / name)))
+        for (h, m, c), name in zip(grid, dirs, strict=True)
+    ]
+    outcome = run_cli_sweep(chains, d, spec, params_file, resume is not None, as_json, len(grid))
+    rows = []
+    for r in outcome.results:
+        if "error" in r:
+            rows.append({**r["inputs"], "error": r["error"]})
+            continue
+        row = {**r["result"], "worker": r["worker"]}
+        run = FsPath(row["run_dir"])
+        png = run.parent / ("step.png" if one else f"{run.name}.png")
+        plot_traction(run, row["mu"], _title(row), png)
+        rows.append({**row, "png": str(png)})
     if as_json:
-        print_json(row)
+        print_json(rows[0] if one else rows)
+    else:
+        for row in rows:
+            _echo(row)
+        click.echo(f"runs and PNGs in {d}")
+    if outcome.failed:
+        raise RoburocError(f"{outcome.failed} trial(s) failed (rows in {d}/results.jsonl)")
+
+
+def _title(row: dict) -> str:
+    return (
+        f"{row['controller']}: {row['height_m']:g} m step (h/r = {row['h_over_r']:.2f}), "
+        f"mu = {row['mu']:g}"
+    )
+
+
+def _echo(row: dict) -> None:
+    if "error" in row:
+        click.echo(
+            f"{row['controller']}: {row['height']:g} m step, mu = {row['mu']:g}: "
+            f"error: {row['error']}"
+        )
         return
     peaks = " ".join("  -  " if v is None else f"{v:5.2f}" for v in row["max_traction_coefficient"])
-    click.echo(f"{title}: crossed {row['crossed']} (max x {row['max_x_m']:.2f} m)")
-    click.echo(f"max |f_T/f_N| FL FR ML MR RL RR: {peaks}")
+    click.echo(f"{_title(row)}: crossed {row['crossed']} (max x {row['max_x_m']:.2f} m)")
+    click.echo(f"  max |f_T/f_N| FL FR ML MR RL RR: {peaks}")
     if row["safe_stop_reasons"]:
-        click.echo("safe stops: " + "; ".join(row["safe_stop_reasons"]))
-    click.echo(f"run and step.png in {d}")
+        click.echo("  safe stops: " + "; ".join(row["safe_stop_reasons"]))

@@ -17,11 +17,19 @@ from collections import deque
 from firmware_emulator import READY
 from roburoc_driver.errors import BusError
 
+PARENT_ENV = "ROBUROC_EMULATOR_PARENT"
 
-def _die_with_parent() -> None:
-    """In the child: SIGTERM when the parent dies, so a killed `sim` leaves no emulator."""
+
+def die_with_parent(parent_pid: int) -> None:
+    """In the child, after exec: SIGTERM when the parent dies (PR_SET_PDEATHSIG, Linux), so a
+    killed `sim` or Dask worker leaves no emulator; exit now if the parent already died
+    between fork and here.  Set after exec, not in ``preexec_fn``: that is unsafe in a
+    threaded parent (a Dask worker runs trials in an executor thread).  Linux sends the
+    signal when the *thread* that forked exits: the trial's thread, alive until ``stop``."""
     with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG (Linux)
+        ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent_pid:
+        os._exit(1)
 
 
 def free_port() -> int:
@@ -32,7 +40,7 @@ def free_port() -> int:
 
 class EmulatorProcess:
     def __init__(self, args: list[str], ready_timeout: float = 30.0) -> None:
-        self.args = [sys.executable, "-m", "firmware_emulator", *args]
+        self.args = [sys.executable, "-m", "roburoc_driver.experiments.emulator_main", *args]
         self.ready_timeout = ready_timeout
         self.proc: subprocess.Popen[str] | None = None
         self.output: deque[str] = deque(maxlen=200)
@@ -46,14 +54,13 @@ class EmulatorProcess:
                 self._ready.set()
 
     def start(self) -> EmulatorProcess:
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env = dict(os.environ, PYTHONUNBUFFERED="1", **{PARENT_ENV: str(os.getpid())})
         self.proc = subprocess.Popen(
             self.args,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
             env=env,
-            preexec_fn=_die_with_parent,
         )
         threading.Thread(target=self._pump, daemon=True).start()
         deadline = time.monotonic() + self.ready_timeout

@@ -6,8 +6,9 @@ from __future__ import annotations
 import shutil
 from pathlib import Path as FsPath
 
-from roburoc_driver.experiments.crossing import bisect_clearance, crossing_metrics
+from roburoc_driver.experiments.crossing import bisection, crossing_metrics
 from roburoc_driver.experiments.simrun import SimSetup, choose_bus, simulate
+from roburoc_driver.experiments.sweep import Chain, Trial
 from roburoc_driver.experiments.truth import load_truth
 from roburoc_driver.loop import RunConfig
 from roburoc_driver.model.params import load_params
@@ -89,18 +90,36 @@ def run_crossing(
 H_MAX_OVER_R = 1.4  # upper end of the bisection, in wheel radii
 
 
-def bisect_worker(
+CROSSING_FN = "roburoc_driver.experiments.step_runs:run_crossing"
+
+
+def crossing_trial(
+    params_file: str | None, height: float, mu: float, controller: str, run_dir: str
+) -> Trial:
+    """One crossing as a sweep trial (``analyze step``, one bisection step)."""
+    inputs = {"params_file": params_file, "height": height, "mu": mu, "controller": controller}
+    return Trial(CROSSING_FN, inputs, run_dir)
+
+
+def clearance_chain(
     params_file: str | None, mu: float, controller: str, steps: int, base: str
-) -> dict:
-    """One controller's bisection at one mu: sequential lockstep runs in this worker."""
+) -> Chain:
+    """One controller's bisection at one mu as a sweep chain: each height is one trial (its
+    own emulator), the next height chosen from the last outcome.  Returns the bisection's
+    summary; a trial failed twice ends it with ``h_over_r`` None and the error."""
     r = load_params(params_file).geometry.wheel_radius
     runs: list[dict] = []
-
-    def crosses(h_over_r: float) -> bool:
-        d = FsPath(base) / f"{controller}-mu{mu:g}-h{h_over_r:.4f}"
-        row = run_crossing(params_file, h_over_r * r, mu, controller, str(d))
-        runs.append(row)
-        return bool(row["crossed"])
-
-    best, trials = bisect_clearance(crosses, 0.0, H_MAX_OVER_R, steps)
-    return {"mu": mu, "controller": controller, "h_over_r": best, "trials": trials, "runs": runs}
+    gen = bisection(0.0, H_MAX_OVER_R, steps)
+    h = next(gen)
+    summary = {"mu": mu, "controller": controller}
+    while True:
+        d = FsPath(base) / f"{controller}-mu{mu:g}-h{h:.4f}"
+        row = yield crossing_trial(params_file, h * r, mu, controller, str(d))
+        if "error" in row:
+            return {**summary, "h_over_r": None, "error": row["error"], "runs": runs}
+        runs.append(row["result"])
+        try:
+            h = gen.send(bool(row["result"]["crossed"]))
+        except StopIteration as stop:
+            best, trials = stop.value
+            return {**summary, "h_over_r": best, "trials": trials, "runs": runs}

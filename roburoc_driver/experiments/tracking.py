@@ -6,10 +6,35 @@ from __future__ import annotations
 from pathlib import Path as FsPath
 
 from roburoc_driver.experiments.simrun import SimSetup, choose_bus, simulate
+from roburoc_driver.experiments.sweep import Trial
 from roburoc_driver.loop import RunConfig
 from roburoc_driver.model.params import load_params
 from roburoc_driver.model.terrain import parse_scene
 from roburoc_driver.planning.paths import parse_path
+
+TRACKING_FN = "roburoc_driver.experiments.tracking:tracking_run"
+
+
+def tracking_trial(
+    params_file: str | None,
+    scene: str,
+    path_spec: str,
+    controller: str,
+    speed: float,
+    run_dir: str,
+    bus: str | None = None,
+) -> Trial:
+    """One run as a sweep trial (``analyze tracking``)."""
+    inputs = {
+        "params_file": params_file,
+        "scene": scene,
+        "path_spec": path_spec,
+        "controller": controller,
+        "speed": speed,
+    }
+    if bus:
+        inputs["bus"] = bus
+    return Trial(TRACKING_FN, inputs, run_dir)
 
 
 def tracking_run(
@@ -21,7 +46,7 @@ def tracking_run(
     run_dir: str,
     bus: str | None = None,
 ) -> dict:
-    """One lockstep run in a worker process (its own emulator child)."""
+    """One lockstep run on a sweep worker (its own emulator child on a free loopback port)."""
     params = load_params(params_file)
     path = parse_path(path_spec)
     duration = 3.0 * path.length / speed + 10.0
