@@ -228,6 +228,8 @@ def run_sweep(
         return out
     ctx = contextlib.nullcontext(client) if client is not None else open_client(spec)
     with ctx as cl, (run_dir / RESULTS).open("a") as fh:
+        if fh.tell() and not (run_dir / RESULTS).read_bytes().endswith(b"\n"):
+            fh.write("\n")  # a torn last line (killed writer) stays alone on its line
         futures = as_completed()
         meta: dict[Any, tuple[int, int]] = {}  # future -> (chain, attempt)
 
