@@ -175,7 +175,8 @@ def open_client(spec: ClusterSpec) -> Iterator[Any]:
             processes=True,
             host="127.0.0.1",
             scheduler_port=0,
-            dashboard_address=None,
+            dashboard_address=None,  # no dashboard; its HTTP routes (health, metrics) on
+            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},  # a free port, not 8787
             worker_dashboard_address=None,
             silence_logs=40,  # logging.ERROR
         )
