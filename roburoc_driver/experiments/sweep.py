@@ -190,6 +190,18 @@ def _append(fh: Any, row: Row) -> None:
     os.fsync(fh.fileno())
 
 
+def _collect(fut: Any, version: str) -> Row:
+    """A finished future's row; a lost worker or another code version is an error row."""
+    try:
+        row = fut.result()
+    except Exception as exc:  # the worker died or the scheduler lost the task
+        return {"worker": None, "error": f"{type(exc).__name__}: {exc}"}
+    if "error" not in row and row.get("worker_version") != version:
+        row["error"] = f"worker code/params version {row.get('worker_version')} != {version}"
+        row.pop("result", None)
+    return row
+
+
 def run_sweep(
     chains: list[Chain],
     run_dir: FsPath,
@@ -245,14 +257,7 @@ def run_sweep(
         for fut in futures:
             i, attempt = meta.pop(fut)
             t = pending[i]
-            try:
-                row = fut.result()
-            except Exception as exc:  # the worker died or the scheduler lost the task
-                row = {"worker": None, "error": f"{type(exc).__name__}: {exc}"}
-            if "error" not in row and row.get("worker_version") != version:
-                theirs = row.get("worker_version")
-                row["error"] = f"worker code/params version {theirs} != {version}"
-                row.pop("result", None)
+            row = _collect(fut, version)
             if "error" in row and attempt < ATTEMPTS:
                 submit(i, attempt + 1)
                 continue

@@ -66,5 +66,7 @@ def tracking_run(
         "torque_total_variation": s["torque_total_variation"],
         "completed": completed,
         "safe_stops": s["safe_stop_reasons"],
+        "ticks": s["ticks"],
+        "missing_tpdo_ticks": s["missing_tpdo_ticks"],  # > 0: lockstep waited out a tick
         "run_dir": str(d),
     }

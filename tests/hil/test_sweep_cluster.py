@@ -37,10 +37,11 @@ def _dask(*args: str) -> subprocess.Popen:
     )
 
 
-@pytest.fixture
-def cluster(tmp_path):
-    """`dask scheduler` + 2 `dask worker` (1 process, 1 thread each), loopback, no dashboard."""
-    sched_file = tmp_path / "scheduler.json"
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """`dask scheduler` + 2 `dask worker` (1 process, 1 thread each, under a nanny that
+    restarts a killed one), loopback, no dashboard; yields the scheduler's address."""
+    sched_file = tmp_path_factory.mktemp("dask") / "scheduler.json"
     procs = [
         _dask(
             "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
@@ -59,10 +60,7 @@ def cluster(tmp_path):
                     "--host", "127.0.0.1",
                 )
             )  # fmt: skip
-        with Client(address, timeout=30) as c:
-            c.wait_for_workers(2, timeout=30)
-            workers = set(c.scheduler_info()["workers"])
-        yield address, workers, procs
+        yield address
     finally:
         for p in reversed(procs):
             if p.poll() is None:
@@ -92,13 +90,19 @@ def _comparable(row: dict) -> dict:
 
 
 def test_sweep_on_a_dask_cluster_names_its_workers_and_equals_the_embedded_run(cluster, tmp_path):
-    address, workers, _ = cluster
+    address = cluster
+    with Client(address, timeout=30) as c:
+        c.wait_for_workers(2, timeout=30)
+        workers = set(c.scheduler_info()["workers"])
     remote = _sweep("--scheduler", address, "--out", str(tmp_path / "remote"))
     local = _sweep("--jobs", "2", "--out", str(tmp_path / "local"))
     assert [r["controller"] for r in remote] == ["kinematic", "sliding-mode"]
     assert {r["worker"] for r in remote} == workers  # each trial on its own worker
     assert not {r["worker"] for r in local} & workers
-    assert [_comparable(r) for r in remote] == [_comparable(r) for r in local]
+    waited = [r["missing_tpdo_ticks"] for r in remote + local]
+    assert [_comparable(r) for r in remote] == [_comparable(r) for r in local], (
+        f"lockstep ticks whose TPDOs were waited out (host load), per run: {waited}"
+    )
     lines = (tmp_path / "remote" / "results.jsonl").read_text().splitlines()
     assert sorted(json.loads(s)["worker"] for s in lines) == sorted(r["worker"] for r in remote)
 
@@ -114,9 +118,10 @@ def hold_emulator(pid_file: str) -> None:
 
 
 def test_an_emulator_child_does_not_outlive_its_killed_dask_worker(cluster, tmp_path):
-    address, _, _ = cluster
+    address = cluster
     pid_file = tmp_path / "emulator.pid"
     with Client(address, timeout=30) as c:
+        c.wait_for_workers(2, timeout=30)
         c.submit(hold_emulator, str(pid_file), pure=False)
         deadline = time.monotonic() + 60
         while not pid_file.exists() or not pid_file.read_text():
