@@ -125,3 +125,43 @@ def test_embedded_cluster_listens_on_loopback_only_without_dashboard():
     assert len(listening) >= 3  # scheduler, nanny, worker
     assert {a.ip for a in listening} == {"127.0.0.1"}
     assert list(daemon.values()) == [False]  # a trial may start an emulator child
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["clearance", "--mu", "0.5", "--resolution", "0"], "--resolution must be in"),
+        (["clearance", "--mu", "0.5", "--controllers", "kinematic"], "--controllers: choose"),
+        (["step", "--height", "0.1", "--scheduler", "foo:1"], "expected tcp://HOST:PORT"),
+        (["step", "--height", "0.1", "--jobs", "0"], "--jobs must be >= 1"),
+        (
+            [
+                "step",
+                "--height",
+                "0.1",
+                "--scheduler",
+                "tcp://127.0.0.1:9",
+                "--scheduler-file",
+                "f",
+            ],
+            "not both",
+        ),
+    ],
+)
+def test_bad_sweep_options_give_one_line_and_exit_2(args, message):
+    from click.testing import CliRunner
+
+    from cli.analyze import analyze
+
+    r = CliRunner().invoke(analyze, args)
+    assert r.exit_code == 2
+    assert message in r.output and "Traceback" not in r.output
+
+
+def test_resume_needs_a_sweep_directory(tmp_path):
+    from click.testing import CliRunner
+
+    from cli.analyze import analyze
+
+    r = CliRunner().invoke(analyze, ["step", "--height", "0.1", "--resume", str(tmp_path)])
+    assert r.exit_code == 2 and "no results.jsonl there" in r.output
