@@ -7,6 +7,7 @@ serves on 127.0.0.1 (never another address); any number of clients (the driver,
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import sys
 import threading
@@ -19,6 +20,7 @@ import canopen
 
 from firmware_emulator.clock import LockstepGate, RealtimePacer
 from firmware_emulator.context import EmulatorContext
+from firmware_emulator.link import Hub, Server
 from firmware_emulator.nodes.base import FirmwareNode
 from firmware_emulator.nodes.drive import DriveFirmware
 from firmware_emulator.nodes.sensors import (
@@ -96,6 +98,7 @@ class Emulator:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._server: Any = None
+        self.hub: Hub | None = None
         self.gate = LockstepGate()
         self.sync_count = 0
         self.error: BaseException | None = None
@@ -109,12 +112,12 @@ class Emulator:
             raise ConfigError(
                 f"the emulator serves python-can-remote on 127.0.0.1 only, not {host}"
             )
-        from can_remote import RemoteServer
-
         channel = f"roburoc-emulator-{port}"
+        hub = Hub(channel, block_clients=self.clock is Clock.LOCKSTEP)
         try:
-            self._server = RemoteServer("127.0.0.1", port, interface="virtual", channel=channel)
+            self._server = Server(port, channel, hub)
         except OSError as exc:
+            hub.shutdown()
             raise BusError(
                 f"cannot serve on 127.0.0.1:{port}: {exc.strerror} (another emulator running?)"
             ) from None
@@ -125,7 +128,8 @@ class Emulator:
             daemon=True,
         )
         t.start()
-        return can.Bus(interface="virtual", channel=channel)
+        self.hub = hub
+        return hub
 
     def _make_nodes(self) -> list[FirmwareNode]:
         nodes: list[FirmwareNode] = []
@@ -162,7 +166,10 @@ class Emulator:
         self.network.subscribe(COB_SYNC, self._on_sync)
         master = COB_HEARTBEAT + self.params.bus.master_node_id
         self.network.subscribe(master, self._on_master_heartbeat)
-        self.network.notifier = can.Notifier(self.bus, self.network.listeners, 0.5)
+        if self.hub is not None:
+            self.hub.listeners = self.network.listeners  # delivered on the receiving thread
+        else:
+            self.network.notifier = can.Notifier(self.bus, self.network.listeners, 0.5)
         for node in self.nodes:
             node.boot()
         self._event(
@@ -191,8 +198,13 @@ class Emulator:
         if self.clock is Clock.LOCKSTEP:
             self.gate.post(counter)
         else:
-            for node in self.nodes:
-                node.on_sync(counter)
+            with self._batch():
+                for node in self.nodes:
+                    node.on_sync(counter)
+
+    def _batch(self) -> contextlib.AbstractContextManager[None]:
+        """One tick's TPDOs leave as one message on the batched link."""
+        return self.hub.batch() if self.hub is not None else contextlib.nullcontext()
 
     def _on_master_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
         for node in self.nodes:
@@ -236,8 +248,9 @@ class Emulator:
             item = self.gate.get(timeout=0.1)
             if item is False:
                 continue
-            for node in self.nodes:
-                node.on_sync(item)
+            with self._batch():
+                for node in self.nodes:
+                    node.on_sync(item)
             period = self.nodes[0].sdo_value(0x1006) / 1e6  # set by the master, us
             n = max(1, round(period / world.dt))
             for _ in range(n):

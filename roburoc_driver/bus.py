@@ -8,14 +8,29 @@ exists, else python-can-remote on 127.0.0.1 at the default port, which the emula
 
 from __future__ import annotations
 
+import contextlib
 import os
+import select
 import socket
+import threading
+import time
+from collections import deque
+from collections.abc import Iterator
 from dataclasses import dataclass
 from urllib.parse import urlparse
 
 import can
 
-from roburoc_driver.errors import BusError, ConfigError
+from roburoc_driver.errors import BusError, ConfigError, ProtocolError
+from roburoc_driver.protocol.batch import (
+    LENGTH,
+    MAX_PAYLOAD,
+    PATH,
+    SUBPROTOCOL,
+    Frame,
+    decode_batch,
+    encode_batch,
+)
 
 DEFAULT_REMOTE_PORT = 54701  # python-can-remote's own default
 INTERFACES = ("socketcan", "remote", "virtual")
@@ -81,8 +96,14 @@ def resolve_bus_spec(text: str | None) -> BusSpec:
     return parse_bus_spec(text) if text else default_bus_spec()
 
 
-def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC:
-    """Open the bus a spec names; a failure is one clear :class:`BusError`."""
+def open_bus(
+    spec: BusSpec, *, receive_own_messages: bool = False, batched: bool = True
+) -> can.BusABC:
+    """Open the bus a spec names; a failure is one clear :class:`BusError`.
+
+    On ``remote:`` the private batched link to the emulator is used when the server offers
+    it (``batched``), else python-can-remote's own client; either way every frame is on the
+    emulator's bus, where python-can-remote clients see it."""
     kwargs: dict[str, object] = {}
     if spec.interface == "virtual":
         kwargs["receive_own_messages"] = receive_own_messages
@@ -92,6 +113,10 @@ def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC
             f"{'has no SocketCAN' if not os.path.exists('/proc/net/can') else 'lacks it'}); "
             "use --bus remote:ws://127.0.0.1:PORT"
         )
+    if spec.interface == "remote" and batched:
+        link = connect_link(spec)
+        if link is not None:
+            return BatchBus(link, str(spec))
     try:
         bus = can.Bus(interface=spec.interface, channel=spec.channel, **kwargs)
     except Exception as exc:  # python-can raises many types (OSError, CanError, ...)
@@ -105,3 +130,154 @@ def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC
         # waits ~40 ms. The server side already disables it.
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     return bus
+
+
+# --- the private batched link (roburoc.batch.v1) ---------------------------------------------
+class LinkSocket:
+    """One end of the batched link: whole messages in and out of a connected TCP socket."""
+
+    def __init__(self, sock: socket.socket, pending: bytes = b"") -> None:
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        sock.setblocking(True)
+        self.sock = sock
+        self._buf = bytearray(pending)
+        self._send_lock = threading.Lock()
+
+    def send(self, frames: list[Frame]) -> None:
+        data = encode_batch(frames)
+        with self._send_lock:
+            self.sock.sendall(data)
+
+    def _fill(self, need: int, deadline: float | None) -> bool:
+        while len(self._buf) < need:
+            if deadline is not None:
+                left = deadline - time.monotonic()
+                if left <= 0 or not select.select([self.sock], [], [], left)[0]:
+                    return False
+            chunk = self.sock.recv(65536)
+            if not chunk:
+                raise ConnectionError("batched link closed by the peer")
+            self._buf += chunk
+        return True
+
+    def read(self, timeout: float | None) -> list[Frame] | None:
+        """The next message's frames; None when none is complete within ``timeout``.
+        :class:`ConnectionError` when the peer closed, :class:`ProtocolError` on garbage."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        if not self._fill(LENGTH.size, deadline):
+            return None
+        (n,) = LENGTH.unpack_from(self._buf)
+        if n > MAX_PAYLOAD:
+            raise ProtocolError(f"batched link: message of {n} bytes")
+        # A message that started is read to its end (its sender wrote it in one go).
+        self._fill(LENGTH.size + n, None)
+        payload = bytes(self._buf[LENGTH.size : LENGTH.size + n])
+        del self._buf[: LENGTH.size + n]
+        return decode_batch(payload)
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.sock.shutdown(socket.SHUT_RDWR)
+        self.sock.close()
+
+
+def connect_link(spec: BusSpec, timeout: float = 5.0) -> LinkSocket | None:
+    """Ask the emulator at a ``remote:`` spec for the batched link (an HTTP upgrade on the
+    python-can-remote port); None when the server does not offer it."""
+    try:
+        sock = socket.create_connection((spec.remote_host, spec.remote_port), timeout=timeout)
+    except OSError as exc:
+        raise BusError(
+            f"cannot open bus {spec}: {exc.strerror or exc} (is `roburoc emulate` running and "
+            "serving this port?)"
+        ) from None
+    try:
+        sock.sendall(
+            f"GET {PATH} HTTP/1.1\r\nHost: {spec.remote_host}\r\nConnection: Upgrade\r\n"
+            f"Upgrade: {SUBPROTOCOL}\r\n\r\n".encode()
+        )
+        head = b""
+        while b"\r\n\r\n" not in head:
+            chunk = sock.recv(4096)
+            if not chunk or len(head) > 16384:
+                break
+            head += chunk
+    except OSError:
+        sock.close()
+        return None
+    status, _, rest = head.partition(b"\r\n\r\n")
+    if not status.startswith(b"HTTP/1.1 101"):
+        sock.close()
+        return None
+    return LinkSocket(sock, rest)
+
+
+class BatchBus(can.BusABC):
+    """python-can bus over the batched link: frames sent inside :meth:`batch` leave as one
+    message; a received message's frames are handed out one by one."""
+
+    def __init__(self, link: LinkSocket, channel: str) -> None:
+        self.link = link
+        self.channel = channel
+        self.channel_info = f"roburoc batched link on {channel}"
+        self._rx: deque[can.Message] = deque()
+        self._out: list[Frame] | None = None
+        self._depth = 0
+        self._lock = threading.Lock()
+        super().__init__(channel)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        frame = (msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.is_remote_frame)
+        with self._lock:
+            if self._out is not None:
+                self._out.append(frame)
+                return
+        self.link.send([frame])
+
+    @contextlib.contextmanager
+    def batch(self) -> Iterator[None]:
+        """Frames sent inside (by any thread) leave together when the outermost one ends."""
+        with self._lock:
+            self._depth += 1
+            if self._out is None:
+                self._out = []
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._depth -= 1
+                out = self._out if self._depth == 0 else None
+                if out is not None:
+                    self._out = None
+            if out:
+                self.link.send(out)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if not self._rx:
+            try:
+                frames = self.link.read(timeout)
+            except (ConnectionError, OSError) as exc:
+                raise can.CanOperationError(f"batched link: {exc}") from None
+            if frames is None:
+                return None, False
+            now = time.time()
+            for can_id, data, ext, rtr in frames:
+                self._rx.append(
+                    can.Message(
+                        timestamp=now,
+                        arbitration_id=can_id,
+                        is_extended_id=ext,
+                        is_remote_frame=rtr,
+                        data=data,
+                        channel=self.channel,
+                    )
+                )
+        if not self._rx:
+            return None, False
+        return self._rx.popleft(), False
+
+    def shutdown(self) -> None:
+        if self._is_shutdown:
+            return
+        self.link.close()
+        super().shutdown()

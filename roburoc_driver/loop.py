@@ -151,9 +151,10 @@ class Loop:
 
     def _read(self, k: int, slot: Slot, last_n: int) -> tuple[Tick, set[int], float]:
         """SYNC, the tick's TPDOs, the snapshot and the supervision facts."""
-        self.master.heartbeat()
         counter = sync_counter(k)
-        self.master.send_sync(counter)
+        with self.master.batch():
+            self.master.heartbeat()
+            self.master.send_sync(counter)
         expected = set(self.schedule.expected(counter))
         t_wait = time.monotonic()
         timeout = self.pacer.tpdo_timeout(slot)

@@ -166,8 +166,14 @@ class Master:
 
     @contextlib.contextmanager
     def batch(self) -> Iterator[None]:
-        """Frames sent inside leave in one TCP segment on a remote bus (TCP_CORK): one
-        syscall wake-up per tick instead of one per frame.  No effect on other buses."""
+        """Frames sent inside leave as one message on the batched link (one TCP segment on
+        python-can-remote, TCP_CORK): one wake-up per tick instead of one per frame.  No
+        effect on other buses."""
+        link_batch = getattr(self.network.bus, "batch", None)
+        if link_batch is not None:
+            with link_batch():
+                yield
+            return
         sock = getattr(self.network.bus, "socket", None)
         cork = isinstance(sock, socket.socket) and hasattr(socket, "TCP_CORK")
         if cork:

@@ -1,0 +1,190 @@
+"""The emulator's bus when it serves ``remote:``: python-can-remote for every client, and the
+private batched link (``roburoc.batch.v1``, requested on the same port) for the driver.
+
+:class:`Hub` is the nodes' python-can bus.  A frame from anywhere reaches the nodes'
+listeners on the thread that received it (one lock serialises them) and every other party:
+the batched links and, through one virtual bus on the served channel, each python-can-remote
+client (``python -m can.logger -i remote``).  Those clients' queues are bounded: in lockstep
+a slow one makes the emulator wait; in realtime a frame it cannot take is counted
+(``dropped_for_clients``), never lost silently.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import threading
+from collections.abc import Iterator
+from typing import Any
+
+import can
+from can_remote.server import ClientRequestHandler, RemoteServer
+
+from roburoc_driver.bus import LinkSocket
+from roburoc_driver.errors import ProtocolError
+from roburoc_driver.protocol.batch import PATH, SUBPROTOCOL, Frame
+
+log = logging.getLogger(__name__)
+
+CLIENT_QUEUE = 4096  # frames a python-can-remote client may lag behind (~2 s at 100 Hz)
+
+
+def _message(frame: Frame) -> can.Message:
+    can_id, data, ext, rtr = frame
+    return can.Message(arbitration_id=can_id, data=data, is_extended_id=ext, is_remote_frame=rtr)
+
+
+def _frame(msg: can.Message) -> Frame:
+    return (msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.is_remote_frame)
+
+
+class Hub(can.BusABC):
+    def __init__(self, channel: str, *, block_clients: bool) -> None:
+        self._vb = can.Bus(interface="virtual", channel=channel)
+        self.listeners: list[can.Listener] = []
+        self._dispatch = threading.RLock()
+        self._links: list[LinkSocket] = []
+        self._links_lock = threading.Lock()
+        self._out: list[Frame] | None = None
+        self._depth = 0
+        self._out_lock = threading.Lock()
+        self._block = block_clients
+        self.dropped_for_clients = 0
+        self.channel_info = f"emulator hub {channel}"
+        super().__init__(channel)
+        self._running = True
+        self._thread = threading.Thread(target=self._from_clients, name="hub-clients", daemon=True)
+        self._thread.start()
+
+    # --- out: the nodes send ---------------------------------------------------------------
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        frame = _frame(msg)
+        self._publish(msg)
+        with self._out_lock:
+            if self._out is not None:
+                self._out.append(frame)
+                return
+        self._to_links([frame], None)
+
+    @contextlib.contextmanager
+    def batch(self) -> Iterator[None]:
+        """Frames the nodes send inside go to the links as one message (one tick's TPDOs)."""
+        with self._out_lock:
+            self._depth += 1
+            if self._out is None:
+                self._out = []
+        try:
+            yield
+        finally:
+            with self._out_lock:
+                self._depth -= 1
+                out = self._out if self._depth == 0 else None
+                if out is not None:
+                    self._out = None
+            if out:
+                self._to_links(out, None)
+
+    def _publish(self, msg: can.Message) -> None:
+        """Onto the served channel, for the python-can-remote clients."""
+        try:
+            self._vb.send(msg, timeout=None if self._block else 0.0)
+        except can.CanOperationError:
+            self.dropped_for_clients += 1
+
+    def _to_links(self, frames: list[Frame], source: LinkSocket | None) -> None:
+        with self._links_lock:
+            links = [link for link in self._links if link is not source]
+        for link in links:
+            try:
+                link.send(frames)
+            except OSError:
+                self._drop_link(link)
+
+    # --- in: frames for the nodes ------------------------------------------------------------
+    def _deliver(self, msgs: list[can.Message]) -> None:
+        with self._dispatch:
+            for msg in msgs:
+                for listener in self.listeners:
+                    listener.on_message_received(msg)
+
+    def _from_clients(self) -> None:
+        while self._running:
+            try:
+                msg = self._vb.recv(0.2)
+            except can.CanError:
+                return
+            if msg is None:
+                continue
+            self._deliver([msg])
+            self._to_links([_frame(msg)], None)
+
+    def serve_link(self, link: LinkSocket) -> None:
+        """Run one driver's link until it closes (on the server's handler thread)."""
+        with self._links_lock:
+            self._links.append(link)
+        try:
+            while self._running:
+                try:
+                    frames = link.read(0.5)
+                except (ConnectionError, OSError):
+                    break
+                except ProtocolError as exc:
+                    log.warning("batched link: %s; closing it", exc)
+                    break
+                if not frames:
+                    continue
+                msgs = [_message(f) for f in frames]
+                self._deliver(msgs)
+                for msg in msgs:
+                    self._publish(msg)
+                self._to_links(frames, link)
+        finally:
+            self._drop_link(link)
+
+    def _drop_link(self, link: LinkSocket) -> None:
+        with self._links_lock:
+            if link in self._links:
+                self._links.remove(link)
+        link.close()
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return None, False  # frames are delivered to ``listeners``, never polled
+
+    def shutdown(self) -> None:
+        if self._is_shutdown:
+            return
+        self._running = False
+        self._thread.join(1.0)
+        with self._links_lock:
+            links, self._links = self._links, []
+        for link in links:
+            link.close()
+        self._vb.shutdown()
+        super().shutdown()
+
+
+class _Handler(ClientRequestHandler):
+    def do_GET(self) -> None:
+        if self.path == PATH and self.headers.get("Upgrade", "") == SUBPROTOCOL:
+            self.send_response(101)
+            self.send_header("Upgrade", SUBPROTOCOL)
+            self.send_header("Connection", "Upgrade")
+            self.end_headers()
+            self.wfile.flush()
+            hub: Hub = self.server.hub  # type: ignore[attr-defined]
+            hub.serve_link(LinkSocket(self.request))
+            self.close_connection = True
+            return
+        super().do_GET()
+
+
+class Server(RemoteServer):
+    """python-can-remote's server (clients on a bounded virtual bus each) offering the
+    batched link on :data:`PATH`."""
+
+    def __init__(self, port: int, channel: str, hub: Hub) -> None:
+        self.hub = hub
+        super().__init__(
+            "127.0.0.1", port, interface="virtual", channel=channel, rx_queue_size=CLIENT_QUEUE
+        )
+        self.RequestHandlerClass: Any = _Handler
