@@ -1,14 +1,15 @@
 """Emulator clocks.
 
 ``realtime``: physics paced by the wall clock; nodes answer SYNC with their latest state, as
-hardware does.  ``lockstep``: physics advances exactly one SYNC period per SYNC, so a run is
-deterministic and as fast as the machine allows.
+hardware does.  ``lockstep``: physics advances exactly one SYNC period per SYNC, on the
+thread that received the SYNC (no hand-over), so a run is deterministic and as fast as the
+machine allows.
 """
 
 from __future__ import annotations
 
-import queue
 import time
+from dataclasses import dataclass
 
 
 class RealtimePacer:
@@ -31,18 +32,22 @@ class RealtimePacer:
         self.n += 1
 
 
-class LockstepGate:
-    """SYNCs queued by the bus thread, consumed by the physics thread."""
+@dataclass
+class TickSplit:
+    """Where the emulator's time goes, summed over the SYNCs it answered (``bench loop``)."""
 
-    def __init__(self) -> None:
-        self.q: queue.Queue[int | None] = queue.Queue()
+    ticks: int = 0
+    physics_s: float = 0.0  # World.step
+    firmware_s: float = 0.0  # nodes: SYNC handling, TPDO encoding, actuators and sensors
+    logging_s: float = 0.0  # sampling the truth and queueing it for the writer
+    link_s: float = 0.0  # handing the tick's TPDOs to the bus (batched link, clients)
 
-    def post(self, counter: int | None) -> None:
-        self.q.put(counter)
-
-    def get(self, timeout: float) -> int | None | bool:
-        """The SYNC counter (None: SYNC without counter); False when none came."""
-        try:
-            return self.q.get(timeout=timeout)
-        except queue.Empty:
-            return False
+    def per_tick_ms(self) -> dict[str, float]:
+        n = max(self.ticks, 1)
+        return {
+            "ticks": self.ticks,
+            "physics_ms": 1e3 * self.physics_s / n,
+            "firmware_ms": 1e3 * self.firmware_s / n,
+            "logging_ms": 1e3 * self.logging_s / n,
+            "link_ms": 1e3 * self.link_s / n,
+        }

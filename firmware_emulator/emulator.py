@@ -18,7 +18,7 @@ from typing import Any
 import can
 import canopen
 
-from firmware_emulator.clock import LockstepGate, RealtimePacer
+from firmware_emulator.clock import RealtimePacer, TickSplit
 from firmware_emulator.context import EmulatorContext
 from firmware_emulator.link import Hub, Server
 from firmware_emulator.nodes.base import FirmwareNode
@@ -32,6 +32,7 @@ from firmware_emulator.nodes.sensors import (
     UltrasonicFirmware,
 )
 from firmware_emulator.physics.world import World
+from firmware_emulator.truth_writer import TruthWriter
 from roburoc_driver.bus import BusSpec, open_bus
 from roburoc_driver.errors import BusError, ConfigError
 from roburoc_driver.logs.truth import EmulatorEvent, TruthLog
@@ -94,12 +95,13 @@ class Emulator:
         self.clock = Clock(clock)
         self.faults = list(faults)
         self.ctx = EmulatorContext(params, clock)
-        self.log = TruthLog(log_path) if log_path else None
+        self.log = TruthWriter(TruthLog(log_path)) if log_path else None
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._server: Any = None
         self.hub: Hub | None = None
-        self.gate = LockstepGate()
+        self.split = TickSplit()
+        self._tick_lock = threading.Lock()
         self.sync_count = 0
         self.error: BaseException | None = None
 
@@ -196,15 +198,16 @@ class Emulator:
         self.sync_count += 1
         counter = data[0] if len(data) >= 1 else None
         if self.clock is Clock.LOCKSTEP:
-            self.gate.post(counter)
+            self._lockstep_tick(counter)
         else:
             with self._batch():
                 for node in self.nodes:
                     node.on_sync(counter)
 
     def _batch(self) -> contextlib.AbstractContextManager[None]:
-        """One tick's TPDOs leave as one message on the batched link."""
-        return self.hub.batch() if self.hub is not None else contextlib.nullcontext()
+        """One tick's TPDOs leave as one message on the batched link, marked as the answer to
+        the SYNC."""
+        return self.hub.batch(answer=True) if self.hub is not None else contextlib.nullcontext()
 
     def _on_master_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
         for node in self.nodes:
@@ -227,34 +230,53 @@ class Emulator:
                     self._event("fault", f"{node.spec.name} (node {fault.node_id}) silenced")
 
     def _step(self) -> None:
-        world = self.world
+        world, split = self.world, self.split
         dt = world.dt
+        t0 = time.perf_counter()
         for node in self.nodes:
             node.physics_step(world, dt)
+        t1 = time.perf_counter()
         world.step()
+        t2 = time.perf_counter()
+        split.firmware_s += t1 - t0
+        split.physics_s += t2 - t1
         if self.log and world.steps % self.params.physics.truth_decimation == 0:
             t_ns = time.time_ns() if self.clock is Clock.REALTIME else int(round(world.t * 1e9))
             self.log.state(world.truth(), t_ns)
+            split.logging_s += time.perf_counter() - t2
+
+    def _lockstep_tick(self, counter: int | None) -> None:
+        """Answer the SYNC (pending RPDOs actuated, due TPDOs sent as one batch), then advance
+        the physics one SYNC period, all on the thread that delivered the SYNC."""
+        if self._stop.is_set():
+            return
+        try:
+            with self._tick_lock:
+                split, world = self.split, self.world
+                t0 = time.perf_counter()
+                with self._batch():
+                    for node in self.nodes:
+                        node.on_sync(counter)
+                    t1 = time.perf_counter()
+                t2 = time.perf_counter()
+                split.firmware_s += t1 - t0
+                split.link_s += t2 - t1
+                split.ticks += 1
+                period = self.nodes[0].sdo_value(0x1006) / 1e6  # set by the master, us
+                for _ in range(max(1, round(period / world.dt))):
+                    self._step()
+        except BaseException as exc:  # surface to the main thread, as a thread crash would
+            log.exception("lockstep tick failed")
+            self.error = exc
+            self._stop.set()
 
     def _physics(self) -> None:
-        world = self.world
-        if self.clock is Clock.REALTIME:
-            pacer = RealtimePacer(world.dt)
-            while not self._stop.is_set():
-                pacer.wait()
-                self._step()
-            return
+        if self.clock is not Clock.REALTIME:
+            return  # lockstep: the SYNC's receiver runs the tick (_lockstep_tick)
+        pacer = RealtimePacer(self.world.dt)
         while not self._stop.is_set():
-            item = self.gate.get(timeout=0.1)
-            if item is False:
-                continue
-            with self._batch():
-                for node in self.nodes:
-                    node.on_sync(item)
-            period = self.nodes[0].sdo_value(0x1006) / 1e6  # set by the master, us
-            n = max(1, round(period / world.dt))
-            for _ in range(n):
-                self._step()
+            pacer.wait()
+            self._step()
 
     def _event(self, kind: str, text: str) -> None:
         log.info("%s: %s", kind, text)
@@ -269,6 +291,8 @@ class Emulator:
 
     def stop(self) -> None:
         self._stop.set()
+        with self._tick_lock:
+            pass  # a lockstep tick under way ends before the world and the log close
         for t in self._threads:
             t.join(timeout=2.0)
         if getattr(self, "network", None) is not None and self.network.notifier:

@@ -46,6 +46,7 @@ class Hub(can.BusABC):
         self._links: list[LinkSocket] = []
         self._links_lock = threading.Lock()
         self._out: list[Frame] | None = None
+        self._answer = False
         self._depth = 0
         self._out_lock = threading.Lock()
         self._block = block_clients
@@ -67,10 +68,13 @@ class Hub(can.BusABC):
         self._to_links([frame], None)
 
     @contextlib.contextmanager
-    def batch(self) -> Iterator[None]:
-        """Frames the nodes send inside go to the links as one message (one tick's TPDOs)."""
+    def batch(self, answer: bool = False) -> Iterator[None]:
+        """Frames the nodes send inside go to the links as one message (one tick's TPDOs);
+        ``answer``: it is the answer to a SYNC, sent even when empty (the driver then knows
+        every TPDO of the tick is in, without a timeout)."""
         with self._out_lock:
             self._depth += 1
+            self._answer |= answer
             if self._out is None:
                 self._out = []
         try:
@@ -79,10 +83,11 @@ class Hub(can.BusABC):
             with self._out_lock:
                 self._depth -= 1
                 out = self._out if self._depth == 0 else None
+                is_answer = self._answer and out is not None
                 if out is not None:
-                    self._out = None
-            if out:
-                self._to_links(out, None)
+                    self._out, self._answer = None, False
+            if out or is_answer:
+                self._to_links(out or [], None, is_answer)
 
     def _publish(self, msg: can.Message) -> None:
         """Onto the served channel, for the python-can-remote clients."""
@@ -91,12 +96,14 @@ class Hub(can.BusABC):
         except can.CanOperationError:
             self.dropped_for_clients += 1
 
-    def _to_links(self, frames: list[Frame], source: LinkSocket | None) -> None:
+    def _to_links(
+        self, frames: list[Frame], source: LinkSocket | None, answer: bool = False
+    ) -> None:
         with self._links_lock:
             links = [link for link in self._links if link is not source]
         for link in links:
             try:
-                link.send(frames)
+                link.send(frames, answer)
             except OSError:
                 self._drop_link(link)
 
@@ -125,14 +132,15 @@ class Hub(can.BusABC):
         try:
             while self._running:
                 try:
-                    frames = link.read(0.5)
+                    got = link.read(0.5)
                 except (ConnectionError, OSError):
                     break
                 except ProtocolError as exc:
                     log.warning("batched link: %s; closing it", exc)
                     break
-                if not frames:
+                if not got or not got[0]:
                     continue
+                frames = got[0]
                 msgs = [_message(f) for f in frames]
                 self._deliver(msgs)
                 for msg in msgs:

@@ -3,15 +3,17 @@ child process (``python -m firmware_emulator``)."""
 
 from __future__ import annotations
 
+import json
 import signal
 from collections.abc import Callable
 
-from firmware_emulator import READY
+from firmware_emulator import READY, TIMING
 from firmware_emulator.emulator import Emulator, parse_fault
 from roburoc_driver.bus import resolve_bus_spec
 from roburoc_driver.errors import RoburocError
 from roburoc_driver.model.params import load_params
 from roburoc_driver.model.terrain import parse_scene
+from roburoc_driver.protocol.clock import Clock
 
 
 def serve(
@@ -47,5 +49,7 @@ def serve(
             pass
     finally:
         em.stop()
+        if em.clock is Clock.LOCKSTEP:
+            say(f"{TIMING}: {json.dumps(em.split.per_tick_ms())}")
     if em.error is not None:
         raise RoburocError(f"emulator failed: {em.error}")

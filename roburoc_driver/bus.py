@@ -15,7 +15,7 @@ import socket
 import threading
 import time
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from urllib.parse import urlparse
 
@@ -23,6 +23,7 @@ import can
 
 from roburoc_driver.errors import BusError, ConfigError, ProtocolError
 from roburoc_driver.protocol.batch import (
+    ANSWER,
     LENGTH,
     MAX_PAYLOAD,
     PATH,
@@ -143,8 +144,8 @@ class LinkSocket:
         self._buf = bytearray(pending)
         self._send_lock = threading.Lock()
 
-    def send(self, frames: list[Frame]) -> None:
-        data = encode_batch(frames)
+    def send(self, frames: list[Frame], answer: bool = False) -> None:
+        data = encode_batch(frames, answer)
         with self._send_lock:
             self.sock.sendall(data)
 
@@ -160,20 +161,22 @@ class LinkSocket:
             self._buf += chunk
         return True
 
-    def read(self, timeout: float | None) -> list[Frame] | None:
-        """The next message's frames; None when none is complete within ``timeout``.
+    def read(self, timeout: float | None) -> tuple[list[Frame], bool] | None:
+        """The next message's frames and its ANSWER flag; None when none is complete within
+        ``timeout``.
         :class:`ConnectionError` when the peer closed, :class:`ProtocolError` on garbage."""
         deadline = None if timeout is None else time.monotonic() + timeout
         if not self._fill(LENGTH.size, deadline):
             return None
-        (n,) = LENGTH.unpack_from(self._buf)
+        (word,) = LENGTH.unpack_from(self._buf)
+        n = word & ~ANSWER
         if n > MAX_PAYLOAD:
             raise ProtocolError(f"batched link: message of {n} bytes")
         # A message that started is read to its end (its sender wrote it in one go).
         self._fill(LENGTH.size + n, None)
         payload = bytes(self._buf[LENGTH.size : LENGTH.size + n])
         del self._buf[: LENGTH.size + n]
-        return decode_batch(payload)
+        return decode_batch(payload), bool(word & ANSWER)
 
     def close(self) -> None:
         with contextlib.suppress(OSError):
@@ -214,7 +217,9 @@ def connect_link(spec: BusSpec, timeout: float = 5.0) -> LinkSocket | None:
 
 class BatchBus(can.BusABC):
     """python-can bus over the batched link: frames sent inside :meth:`batch` leave as one
-    message; a received message's frames are handed out one by one."""
+    message; a received message's frames are handed out one by one.  Once every frame of an
+    ANSWER message was handed out (and so dispatched by the notifier), each ``on_answer``
+    callback runs: the emulator has answered one more SYNC."""
 
     def __init__(self, link: LinkSocket, channel: str) -> None:
         self.link = link
@@ -224,6 +229,8 @@ class BatchBus(can.BusABC):
         self._out: list[Frame] | None = None
         self._depth = 0
         self._lock = threading.Lock()
+        self._answer_pending = False
+        self.on_answer: list[Callable[[], None]] = []
         super().__init__(channel)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
@@ -253,13 +260,20 @@ class BatchBus(can.BusABC):
                 self.link.send(out)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if not self._rx and self._answer_pending:
+            self._answer_pending = False
+            for cb in self.on_answer:
+                cb()
         if not self._rx:
             try:
-                frames = self.link.read(timeout)
+                got = self.link.read(timeout)
             except (ConnectionError, OSError) as exc:
                 raise can.CanOperationError(f"batched link: {exc}") from None
-            if frames is None:
+            if got is None:
                 return None, False
+            frames, self._answer_pending = got
+            if not frames and self._answer_pending:
+                return self._recv_internal(0.0)
             now = time.time()
             for can_id, data, ext, rtr in frames:
                 self._rx.append(

@@ -141,6 +141,12 @@ class Loop:
         self._emcy: list[tuple[int, int]] = []
         master.emcy_callbacks.append(lambda node, code, reg: self._emcy.append((node, code)))
         self.schedule = SyncSchedule.build(cfg.rate_hz, params.sensors.own_rates())
+        # The batched link reports complete answers to SYNCs: wait for those, not a timeout.
+        on_answer = getattr(master.network.bus, "on_answer", None)
+        self.answered = on_answer is not None
+        if on_answer is not None:
+            on_answer.append(devices.on_answer)
+        self._syncs = 0  # SYNCs sent by the loop
 
     def _send_command(self, snap: Snapshot, out: Output) -> None:
         with self.master.batch():
@@ -155,10 +161,12 @@ class Loop:
         with self.master.batch():
             self.master.heartbeat()
             self.master.send_sync(counter)
+        self._syncs += 1
         expected = set(self.schedule.expected(counter))
         t_wait = time.monotonic()
-        timeout = self.pacer.tpdo_timeout(slot)
-        missing = self.devices.wait_for(expected, timeout) if expected else set()
+        timeout = self.pacer.tpdo_timeout(slot, self.answered)
+        answers = self._syncs if self.answered else None
+        missing = self.devices.wait_for(expected, timeout, answers) if expected else set()
         wait_ms = (time.monotonic() - t_wait) * 1e3
         if missing and k > 2:
             self.result.missing_tpdo_ticks += 1

@@ -4,7 +4,10 @@
 period behind skips the deadlines it missed (counted) instead of running late forever;
 lateness is the tick's start past its deadline; TPDOs are awaited for half a period.
 ``lockstep``: the emulator advances one period per SYNC, so the loop runs as fast as the
-pair allows, waits for every TPDO, and is never late.
+pair allows, waits for every TPDO, and is never late.  Over the batched link the emulator
+says when it has answered a SYNC in full, so a missing TPDO is known without a timeout and a
+loaded machine cannot turn a slow answer into a missing one: the wait is then bounded only by
+``LOCKSTEP_ANSWER_TIMEOUT_S`` (an emulator that stopped).
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from dataclasses import dataclass
 from roburoc_driver.protocol.clock import Clock
 
 LOCKSTEP_TPDO_TIMEOUT_S = 0.2
+LOCKSTEP_ANSWER_TIMEOUT_S = 10.0
 
 
 @dataclass
@@ -48,7 +52,7 @@ class RealtimePacer:
         start = time.monotonic()
         return Slot(n, deadline, start, (start - deadline) * 1e3)
 
-    def tpdo_timeout(self, slot: Slot) -> float:
+    def tpdo_timeout(self, slot: Slot, answered: bool = False) -> float:
         return max(0.0, slot.deadline + 0.5 * self.T - time.monotonic())
 
     def overran(self, end: float, slot: Slot) -> bool:
@@ -69,8 +73,9 @@ class LockstepPacer:
     def wait(self, n: int) -> Slot:
         return Slot(n, self.t0 + n * self.T, time.monotonic(), 0.0)
 
-    def tpdo_timeout(self, slot: Slot) -> float:
-        return LOCKSTEP_TPDO_TIMEOUT_S
+    def tpdo_timeout(self, slot: Slot, answered: bool = False) -> float:
+        """``answered``: the bus reports complete answers (the batched link)."""
+        return LOCKSTEP_ANSWER_TIMEOUT_S if answered else LOCKSTEP_TPDO_TIMEOUT_S
 
     def overran(self, end: float, slot: Slot) -> bool:
         return False

@@ -91,6 +91,7 @@ class Devices:
         self._values: dict[int, Record] = {}
         self._received: set[int] = set()
         self._arrived = threading.Condition(self._lock)
+        self._answers = 0  # SYNCs the emulator said it answered in full (batched link)
         self.decode_errors = 0
 
     @property
@@ -109,11 +110,22 @@ class Devices:
             self._received.add(node)
             self._arrived.notify_all()
 
-    def wait_for(self, nodes: set[int], timeout: float) -> set[int]:
-        """Wait until every node in ``nodes`` sent a TPDO since the last snapshot; the
-        nodes still missing at the timeout are returned."""
+    def on_answer(self) -> None:
+        """Bus thread: the emulator has sent everything it answers one more SYNC with."""
         with self._arrived:
-            self._arrived.wait_for(lambda: nodes <= self._received, timeout=max(timeout, 0.0))
+            self._answers += 1
+            self._arrived.notify_all()
+
+    def wait_for(self, nodes: set[int], timeout: float, answers: int | None = None) -> set[int]:
+        """Wait until every node in ``nodes`` sent a TPDO since the last snapshot, or (given
+        ``answers``) until that many SYNCs were answered in full; the nodes still missing then
+        (or at the timeout) are returned."""
+
+        def done() -> bool:
+            return nodes <= self._received or (answers is not None and self._answers >= answers)
+
+        with self._arrived:
+            self._arrived.wait_for(done, timeout=max(timeout, 0.0))
             return nodes - self._received
 
     def snapshot(self) -> Snapshot:

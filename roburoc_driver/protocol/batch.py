@@ -1,7 +1,8 @@
 """The private batched link's wire format (``roburoc.batch.v1``): one message carries the
 frames of one tick in one direction.
 
-A message is a little-endian u32 payload length, then per frame a u32 identifier (bit 31:
+A message is a little-endian u32 word (bit 31: ANSWER, the message closes the emulator's
+answer to a SYNC; bits 0-30: payload length), then per frame a u32 identifier (bit 31:
 extended id, bit 30: remote frame) and a u8 data length followed by the data bytes.  Pure:
 no I/O here (the client is :class:`roburoc_driver.bus.BatchBus`, the server the emulator's
 ``firmware_emulator.link``).
@@ -21,19 +22,20 @@ FRAME = struct.Struct("<IB")
 EXTENDED = 1 << 31
 REMOTE = 1 << 30
 ID_MASK = 0x1FFFFFFF
+ANSWER = 1 << 31
 MAX_PAYLOAD = 1 << 20  # a tick's frames are ~300 bytes: anything this large is garbage
 
 Frame = tuple[int, bytes, bool, bool]  # id, data, extended, remote
 
 
-def encode_batch(frames: Iterable[Frame]) -> bytes:
+def encode_batch(frames: Iterable[Frame], answer: bool = False) -> bytes:
     parts = []
     for can_id, data, extended, remote in frames:
         flags = (EXTENDED if extended else 0) | (REMOTE if remote else 0)
         parts.append(FRAME.pack(can_id | flags, len(data)))
         parts.append(bytes(data))
     payload = b"".join(parts)
-    return LENGTH.pack(len(payload)) + payload
+    return LENGTH.pack(len(payload) | (ANSWER if answer else 0)) + payload
 
 
 def decode_batch(payload: bytes | bytearray | memoryview) -> list[Frame]:
