@@ -114,7 +114,7 @@ def open_bus(
             f"{'has no SocketCAN' if not os.path.exists('/proc/net/can') else 'lacks it'}); "
             "use --bus remote:ws://127.0.0.1:PORT"
         )
-    if spec.interface == "remote" and batched:
+    if spec.interface == "remote" and batched and not os.environ.get("ROBUROC_NO_LINK"):
         link = connect_link(spec)
         if link is not None:
             return BatchBus(link, str(spec))

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import os
 import tempfile
+from typing import Any
 
 import numpy as np
 
@@ -322,15 +323,24 @@ class World:
         return any(self.client.getContactPoints(self.robot, g, link, -1) for g in self.ground_ids)
 
     def contacts(self) -> list[Contact]:
+        # One query for the whole robot, binned by (wheel link, ground body) in pybullet's
+        # order; summed in the same order and float operations as one query per pair was.
+        points: dict[tuple[int, int], list[Any]] = {}
+        for cp in self.client.getContactPoints(bodyA=self.robot):
+            if cp[4] == -1:
+                points.setdefault((cp[3], cp[2]), []).append(cp)
         out = []
         for j in self.wheel_joints:
             n = 0.0
-            ft = np.zeros(3)
+            fx = fy = fz = 0.0
             for g in self.ground_ids:
-                for cp in self.client.getContactPoints(self.robot, g, j, -1):
+                for cp in points.get((j, g), ()):
                     n += cp[9]
-                    ft += cp[10] * np.array(cp[11]) + cp[12] * np.array(cp[13])
-            out.append(Contact(n, float(np.linalg.norm(ft))))
+                    f1, d1, f2, d2 = cp[10], cp[11], cp[12], cp[13]
+                    fx += f1 * d1[0] + f2 * d2[0]
+                    fy += f1 * d1[1] + f2 * d2[1]
+                    fz += f1 * d1[2] + f2 * d2[2]
+            out.append(Contact(n, float(np.linalg.norm(np.array([fx, fy, fz])))))
         return out
 
     def truth(self) -> TruthState:
