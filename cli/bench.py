@@ -25,7 +25,11 @@ def machine() -> str:
 
 @bench.command("loop")
 @click.option(
-    "--seconds", type=float, default=10.0, show_default=True, help="Loop time per configuration, s."
+    "--seconds",
+    type=float,
+    default=10.0,
+    show_default=True,
+    help="Loop time per configuration, s (lockstep runs end at the path's end).",
 )
 @params_option
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
@@ -40,8 +44,10 @@ def machine() -> str:
 def loop(
     seconds: float, params_file: str | None, as_json: bool, out: str | None, bus: str | None
 ) -> None:
-    """Lateness p50/p99/max and overruns of the realtime loop at 100 Hz and 500 Hz, and the
-    lockstep real-time factor at 100 Hz, each against a fresh emulator process."""
+    """Lateness p50/p99/max and overruns of the realtime loop at 100 Hz and 500 Hz on flat
+    ground, and the lockstep real-time factor at 100 Hz on flat, step and sine ground (20 m
+    line at 2 m/s) with the split of a tick in ms (physics, firmware, transport, driver,
+    logging), each against a fresh emulator process."""
     from roburoc_driver.bench.loop import run_loop_bench
     from roburoc_driver.errors import ConfigError
     from roburoc_driver.model.params import load_params
@@ -62,16 +68,23 @@ def loop(
         return
     click.echo(f"machine: {machine()}")
     click.echo(
-        f"{'clock':<9} {'rate':>6} {'ticks':>6} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} "
-        f"{'overruns':>8} {'skipped':>7} {'bus %':>6} {'RTF':>6}"
+        f"{'clock':<9} {'rate':>6} {'scene':<16} {'ticks':>6} {'p50 ms':>7} {'p99 ms':>7} "
+        f"{'max ms':>7} {'overruns':>8} {'skipped':>7} {'bus %':>6} {'RTF':>6}"
     )
     for r in rows:
         click.echo(
-            f"{r['clock']:<9} {r['rate_hz']:>6g} {r['ticks']:>6} {r['lateness_p50_ms']:>7.3f} "
-            f"{r['lateness_p99_ms']:>7.3f} {r['lateness_max_ms']:>7.2f} {r['overruns']:>8} "
-            f"{r['skipped_deadlines']:>7} "
+            f"{r['clock']:<9} {r['rate_hz']:>6g} {r['scene']:<16} {r['ticks']:>6} "
+            f"{r['lateness_p50_ms']:>7.3f} {r['lateness_p99_ms']:>7.3f} "
+            f"{r['lateness_max_ms']:>7.2f} {r['overruns']:>8} {r['skipped_deadlines']:>7} "
             f"{r['bus_load_percent']:>6.1f} {r['real_time_factor']:>6.2f}"
         )
+    click.echo("lockstep tick split, ms per tick (parts overlap across the two processes):")
+    parts = ("tick", "physics", "firmware", "transport", "driver", "logging")
+    click.echo(f"{'scene':<16} " + " ".join(f"{p:>9}" for p in parts))
+    for r in rows:
+        if "split_ms" in r:
+            sp = r["split_ms"]
+            click.echo(f"{r['scene']:<16} " + " ".join(f"{sp[p]:>9.3f}" for p in parts))
 
 
 @bench.command("forces")

@@ -77,6 +77,18 @@ class RunResult:
     sim_s: float = 0.0
     completed: bool = False
     final_estimate: Estimate | None = None
+    # Seconds spent per part of the loop's ticks: waiting for the TPDOs, the cycle (estimate,
+    # plan, control), encoding and sending the commands, writing the driver log.
+    split_s: dict[str, float] = field(
+        default_factory=lambda: dict.fromkeys(("wait", "driver", "send", "logging"), 0.0)
+    )
+
+    def split_ms(self) -> dict[str, float]:
+        """Per-tick ms of each part, and the tick's wall time."""
+        n = max(self.ticks, 1)
+        out = {f"{k}_ms": 1e3 * v / n for k, v in self.split_s.items()}
+        out["tick_ms"] = 1e3 * self.wall_s / n
+        return out
 
     def summary(self) -> dict:
         lat = np.array(self.lateness_ms) if self.lateness_ms else np.zeros(1)
@@ -212,11 +224,18 @@ class Loop:
             n = slot.n
             tick, missing, wait_ms = self._read(k, slot, last_n)
             last_n = n
+            t_cycle = time.perf_counter()
             state, out = self.cycle.step(state, tick)
             self._report(out.events)
             if out.finished:
                 break
+            t_send = time.perf_counter()
             self._send_command(tick.snap, out)
+            t_log = time.perf_counter()
+            split = r.split_s
+            split["wait"] += wait_ms / 1e3
+            split["driver"] += t_send - t_cycle
+            split["send"] += t_log - t_send
             end = time.monotonic()
             work_ms = (end - slot.start) * 1e3
             overrun = pacer.overran(end, slot)
@@ -236,6 +255,7 @@ class Loop:
                     "missing": sorted(missing),
                 }
                 self.log.tick(tick.t, tick.snap, out.est, out.ref, out.cmd, timing)
+                split["logging"] += time.perf_counter() - t_log
             k += 1
             n += 1
             r.ticks = k

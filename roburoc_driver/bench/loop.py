@@ -1,17 +1,33 @@
-"""Loop benchmark: lateness and overruns of the realtime loop at 100 and 500 Hz and the
-lockstep real-time factor, each run against a fresh emulator process (``bench loop``)."""
+"""Loop benchmark (``bench loop``): lateness and overruns of the realtime loop at 100 and
+500 Hz, and the lockstep real-time factor on flat, step and sine ground with the split of a
+tick in ms, each run against a fresh emulator process.
+
+The split: ``physics`` (World.step), ``firmware`` (the nodes: SYNC, TPDO encoding, sensors
+and actuators), ``logging`` (truth sampled and queued; the driver's MCAP writes), ``driver``
+(the cycle: estimate, plan, control; and encoding and sending the commands), ``transport``:
+the rest of the tick, ``tick - max(driver side, emulator side)`` (the bus both ways, the
+receive threads, scheduling of the two processes); the emulator computes while the driver
+does, so the parts overlap and do not add up to the tick.
+"""
 
 from __future__ import annotations
 
+import json
+import time
 from collections.abc import Callable
 from pathlib import Path as FsPath
 
-from roburoc_driver.experiments.simrun import SimSetup, choose_bus, simulate
-from roburoc_driver.loop import RunConfig
+from firmware_emulator import TIMING
+from roburoc_driver.bus import BusSpec
+from roburoc_driver.experiments.emulator_child import EmulatorProcess
+from roburoc_driver.experiments.simrun import choose_bus
+from roburoc_driver.loop import RunConfig, RunResult, run_driver
 from roburoc_driver.model.params import Params
 from roburoc_driver.planning.paths import parse_path
 
-CONFIGS = (("realtime", 100.0), ("realtime", 500.0), ("lockstep", 100.0))
+REALTIME = (100.0, 500.0)
+LOCKSTEP_SCENES = ("flat", "step:height=0.1", "sine-ground")
+LOCKSTEP_PATH, LOCKSTEP_SPEED = "line:length=20", 2.0  # the issue's case (issue 9)
 KEYS = (
     "ticks",
     "lateness_p50_ms",
@@ -25,6 +41,48 @@ KEYS = (
 )
 
 
+def _emulator_split(emu: EmulatorProcess, wait_s: float = 2.0) -> dict[str, float]:
+    """The per-tick timing the emulator prints when it exits (lockstep)."""
+    deadline = time.monotonic() + wait_s
+    while time.monotonic() < deadline:
+        for line in reversed(emu.output):
+            if line.startswith(TIMING + ": "):
+                return json.loads(line[len(TIMING) + 2 :])
+        time.sleep(0.05)
+    return {}
+
+
+def split_ms(result: RunResult, emu: dict[str, float]) -> dict[str, float]:
+    d = result.split_ms()
+    emulator = sum(emu.get(k, 0.0) for k in ("physics_ms", "firmware_ms", "logging_ms"))
+    emulator += emu.get("link_ms", 0.0)
+    driver_side = d["driver_ms"] + d["send_ms"] + d["logging_ms"]
+    return {
+        "tick": d["tick_ms"],
+        "physics": emu.get("physics_ms", 0.0),
+        "firmware": emu.get("firmware_ms", 0.0),
+        "transport": max(0.0, d["tick_ms"] - max(driver_side, emulator)),
+        "driver": d["driver_ms"] + d["send_ms"],
+        "logging": emu.get("logging_ms", 0.0) + d["logging_ms"],
+        "logging_emulator": emu.get("logging_ms", 0.0),
+        "logging_driver": d["logging_ms"],
+        "driver_wait": d["wait_ms"],
+    }
+
+
+def _run(
+    params: Params, params_file: str | None, scene: str, cfg: RunConfig, bus: BusSpec, d: FsPath
+) -> tuple[RunResult, dict[str, float]]:
+    args = ["--scene", scene, "--clock", cfg.clock, "--bus", str(bus)]
+    args += ["--log", str(d / "emulator.mcap")]
+    if params_file:
+        args += ["--params", params_file]
+    emu = EmulatorProcess(args)
+    with emu:
+        result = run_driver(params, bus, cfg, str(d / "driver.mcap"), progress=lambda m: None)
+    return result, _emulator_split(emu) if cfg.clock == "lockstep" else {}
+
+
 def run_loop_bench(
     params: Params,
     params_file: str | None,
@@ -33,15 +91,26 @@ def run_loop_bench(
     bus: str | None,
     say: Callable[[str], None] = lambda m: None,
 ) -> list[dict]:
-    """One row per configuration in :data:`CONFIGS`; the runs' logs go under ``base``."""
-    path = parse_path("line:length=1000")
+    """One row per configuration: realtime at each rate in :data:`REALTIME` on flat ground
+    (``seconds`` of loop time), lockstep at 100 Hz on each of :data:`LOCKSTEP_SCENES`
+    (the issue's 20 m line at 2 m/s, at most ``seconds``)."""
+    runs: list[tuple[str, float, str, RunConfig]] = []
+    for rate in REALTIME:
+        cfg = RunConfig(parse_path("line:length=1000"), "kinematic", 0.5, seconds, rate)
+        runs.append(("realtime", rate, "flat", cfg))
+    for scene in LOCKSTEP_SCENES:
+        path = parse_path(LOCKSTEP_PATH)
+        cfg = RunConfig(path, "kinematic", LOCKSTEP_SPEED, seconds, 100.0, "lockstep")
+        runs.append(("lockstep", 100.0, scene, cfg))
     rows = []
-    for clock, rate in CONFIGS:
-        d = base / f"{clock}-{rate:g}hz"
+    for clock, rate, scene, cfg in runs:
+        d = base / f"{clock}-{rate:g}hz-{scene.split(':')[0]}"
         d.mkdir(parents=True, exist_ok=True)
-        cfg = RunConfig(path, "kinematic", 0.5, seconds, rate, clock)
-        setup = SimSetup(params, params_file, "flat", cfg, choose_bus(bus), d)
-        say(f"running {clock} at {rate:g} Hz for {seconds:g} s ...")
-        _, s = simulate(setup, progress=lambda m: None)
-        rows.append({k: s[k] for k in KEYS} | {"clock": clock, "rate_hz": rate})
+        say(f"running {clock} at {rate:g} Hz on {scene} ...")
+        result, emu = _run(params, params_file, scene, cfg, choose_bus(bus), d)
+        s = result.summary()
+        row = {k: s[k] for k in KEYS} | {"clock": clock, "rate_hz": rate, "scene": scene}
+        if clock == "lockstep":
+            row["split_ms"] = split_ms(result, emu)
+        rows.append(row)
     return rows
