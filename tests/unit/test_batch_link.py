@@ -1,0 +1,71 @@
+"""The batched link's wire format and the emulator hub's bounded python-can-remote clients."""
+
+from __future__ import annotations
+
+import threading
+
+import can
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from firmware_emulator.link import Hub
+from roburoc_driver.errors import ProtocolError
+from roburoc_driver.protocol.batch import LENGTH, decode_batch, encode_batch
+
+frames = st.lists(
+    st.tuples(st.integers(0, 0x1FFFFFFF), st.binary(max_size=8), st.booleans(), st.booleans()),
+    max_size=40,
+)
+
+
+@given(frames, st.booleans())
+def test_a_batch_decodes_to_the_frames_it_was_made_of(fs, answer):
+    wire = encode_batch(fs, answer)
+    (word,) = LENGTH.unpack_from(wire)
+    assert bool(word >> 31) == answer
+    assert decode_batch(wire[LENGTH.size :]) == fs
+
+
+@pytest.mark.parametrize("cut", [1, 3, 6])
+def test_a_truncated_batch_is_a_protocol_error(cut):
+    wire = encode_batch([(0x181, bytes(8), False, False)])
+    with pytest.raises(ProtocolError):
+        decode_batch(wire[LENGTH.size : -cut])
+
+
+def _msg(i: int) -> can.Message:
+    return can.Message(arbitration_id=0x181, data=i.to_bytes(2, "little"), is_extended_id=False)
+
+
+def test_a_slow_client_makes_a_blocking_hub_wait_and_loses_nothing():
+    hub = Hub("test-hub-block", block_clients=True)
+    client = can.Bus(interface="virtual", channel="test-hub-block", rx_queue_size=4)
+    try:
+        done = threading.Event()
+
+        def send() -> None:
+            for i in range(10):
+                hub.send(_msg(i))
+            done.set()
+
+        threading.Thread(target=send, daemon=True).start()
+        assert not done.wait(0.3)  # the client's queue is full: the hub waits
+        got = [int.from_bytes(client.recv(1.0).data, "little") for _ in range(10)]
+        assert done.wait(1.0)
+        assert got == list(range(10))
+    finally:
+        client.shutdown()
+        hub.shutdown()
+
+
+def test_a_realtime_hub_counts_what_a_slow_client_could_not_take():
+    hub = Hub("test-hub-drop", block_clients=False)
+    client = can.Bus(interface="virtual", channel="test-hub-drop", rx_queue_size=4)
+    try:
+        for i in range(10):
+            hub.send(_msg(i))
+        assert hub.dropped_for_clients == 6
+    finally:
+        client.shutdown()
+        hub.shutdown()
