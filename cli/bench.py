@@ -80,6 +80,7 @@ def loop(
         )
     click.echo("lockstep tick split, ms per tick (parts overlap across the two processes):")
     parts = ("tick", "physics", "firmware", "transport", "driver", "logging")
+    parts += ("cpu_driver", "cpu_emulator")
     click.echo(f"{'scene':<16} " + " ".join(f"{p:>9}" for p in parts))
     for r in rows:
         if "split_ms" in r:

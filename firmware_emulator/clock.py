@@ -41,6 +41,15 @@ class TickSplit:
     firmware_s: float = 0.0  # nodes: SYNC handling, TPDO encoding, actuators and sensors
     logging_s: float = 0.0  # sampling the truth and queueing it for the writer
     link_s: float = 0.0  # handing the tick's TPDOs to the bus (batched link, clients)
+    cpu_first: float | None = None  # process CPU s (all threads) at the first tick
+    cpu_last: float = 0.0  # ... and at the end of the latest
+
+    def tick_done(self) -> None:
+        self.ticks += 1
+        now = time.process_time()
+        if self.cpu_first is None:
+            self.cpu_first = now
+        self.cpu_last = now
 
     def per_tick_ms(self) -> dict[str, float]:
         n = max(self.ticks, 1)
@@ -50,4 +59,7 @@ class TickSplit:
             "firmware_ms": 1e3 * self.firmware_s / n,
             "logging_ms": 1e3 * self.logging_s / n,
             "link_ms": 1e3 * self.link_s / n,
+            # CPU of the whole emulator process per tick: with the driver's, what bounds the
+            # real-time factor on an idle machine, whatever the load now.
+            "cpu_ms": 1e3 * (self.cpu_last - (self.cpu_first or 0.0)) / max(n - 1, 1),
         }

@@ -261,10 +261,10 @@ class Emulator:
                 t2 = time.perf_counter()
                 split.firmware_s += t1 - t0
                 split.link_s += t2 - t1
-                split.ticks += 1
                 period = self.nodes[0].sdo_value(0x1006) / 1e6  # set by the master, us
                 for _ in range(max(1, round(period / world.dt))):
                     self._step()
+                split.tick_done()
         except BaseException as exc:  # surface to the main thread, as a thread crash would
             log.exception("lockstep tick failed")
             self.error = exc

@@ -83,11 +83,14 @@ class RunResult:
         default_factory=lambda: dict.fromkeys(("wait", "driver", "send", "logging"), 0.0)
     )
 
+    cpu_s: float = 0.0  # CPU of the driver process (all threads) during the ticks
+
     def split_ms(self) -> dict[str, float]:
         """Per-tick ms of each part, and the tick's wall time."""
         n = max(self.ticks, 1)
         out = {f"{k}_ms": 1e3 * v / n for k, v in self.split_s.items()}
         out["tick_ms"] = 1e3 * self.wall_s / n
+        out["cpu_ms"] = 1e3 * self.cpu_s / n
         return out
 
     def summary(self) -> dict:
@@ -216,6 +219,7 @@ class Loop:
         r, pacer = self.result, self.pacer
         state = CycleState()
         t0 = pacer.start()
+        cpu0 = time.process_time()
         self.master.tap.take_counts()
         k, n, last_n = 0, 0, -1  # ticks run, deadline slot, previous slot
         out: Output | None = None
@@ -262,6 +266,7 @@ class Loop:
         r.completed = state.completed
         r.skipped = pacer.skipped
         r.wall_s = time.monotonic() - t0
+        r.cpu_s = time.process_time() - cpu0
         r.sim_s = n * self.T
         r.bus_load_percent = measured_load_percent(
             self.master.tap.take_counts(), r.wall_s, self.p.bus.bitrate

@@ -7,7 +7,9 @@ and actuators), ``logging`` (truth sampled and queued; the driver's MCAP writes)
 (the cycle: estimate, plan, control; and encoding and sending the commands), ``transport``:
 the rest of the tick, ``tick - max(driver side, emulator side)`` (the bus both ways, the
 receive threads, scheduling of the two processes); the emulator computes while the driver
-does, so the parts overlap and do not add up to the tick.
+does, so the parts overlap and do not add up to the tick.  ``cpu_driver``, ``cpu_emulator``:
+CPU ms of each whole process per tick (all threads): on a machine with two idle cores the
+tick cannot be shorter than the larger, whatever the load during the measurement.
 """
 
 from __future__ import annotations
@@ -67,6 +69,8 @@ def split_ms(result: RunResult, emu: dict[str, float]) -> dict[str, float]:
         "logging_emulator": emu.get("logging_ms", 0.0),
         "logging_driver": d["logging_ms"],
         "driver_wait": d["wait_ms"],
+        "cpu_driver": d["cpu_ms"],
+        "cpu_emulator": emu.get("cpu_ms", 0.0),
     }
 
 
