@@ -153,9 +153,12 @@ class Emulator:
         return nodes
 
     def start(self) -> None:
-        # Frames hop across 3-4 threads per SYNC; the default 5 ms GIL switch interval would
-        # add milliseconds of latency to every hop while the physics thread computes.
-        sys.setswitchinterval(0.0005)
+        # Realtime: a SYNC is answered on the bus thread while the physics thread computes;
+        # the default 5 ms GIL switch interval would delay every answer by milliseconds.
+        # Lockstep: the SYNC's receiver runs the whole tick; a short interval would only hand
+        # the GIL to the truth writer and the service thread in the middle of it, where they
+        # can run while the tick waits for the next SYNC (CPython's default interval).
+        sys.setswitchinterval(0.0005 if self.clock is Clock.REALTIME else 0.005)
         self.world = World(self.params, self.scene)
         self.world.settle()
         self.ctx.world = self.world
