@@ -14,7 +14,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import can
@@ -41,7 +41,7 @@ def _frame(msg: can.Message) -> Frame:
 class Hub(can.BusABC):
     def __init__(self, channel: str, *, block_clients: bool) -> None:
         self._vb = can.Bus(interface="virtual", channel=channel)
-        self.listeners: list[can.Listener] = []
+        self.listeners: Sequence[can.Listener] = ()
         self._dispatch = threading.RLock()
         self._links: list[LinkSocket] = []
         self._links_lock = threading.Lock()

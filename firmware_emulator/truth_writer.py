@@ -2,18 +2,22 @@
 a writer thread encodes and writes (:class:`roburoc_driver.logs.truth.TruthLog`, format
 unchanged).  Records are handed over in batches of :data:`BATCH`, so the writer takes the
 GIL once every few ticks rather than once per record (each hand-over between threads is a
-wake-up, which costs milliseconds on a loaded machine).  The queue of batches is bounded and
-blocks when full: a slow disk slows the emulator down, it never drops a record."""
+wake-up, which costs milliseconds on a loaded machine), and at least every
+:data:`MAX_AGE_S` of wall time (the file stays as fresh as the MCAP flush makes it).  The
+queue of batches is bounded and blocks when full: a slow disk slows the emulator down, it
+never drops a record."""
 
 from __future__ import annotations
 
 import queue
 import threading
+import time
 from typing import Any
 
 from roburoc_driver.logs.truth import EmulatorEvent, TruthLog, TruthState
 
-BATCH = 50  # records per hand-over (0.2 s of truth at 250 Hz)
+BATCH = 50  # records per hand-over (0.2 s of simulated truth at 250 Hz)
+MAX_AGE_S = 0.05  # wall s a record waits at most before it is handed over
 QUEUE = 8  # batches in flight (~2 s of truth)
 
 Item = tuple[str, Any, int]
@@ -23,6 +27,7 @@ class TruthWriter:
     def __init__(self, log: TruthLog) -> None:
         self.log = log
         self._pending: list[Item] = []
+        self._since = 0.0  # monotonic time of the oldest pending record
         self._lock = threading.Lock()  # states come from the tick, events from any thread
         self._q: queue.Queue[list[Item] | None] = queue.Queue(maxsize=QUEUE)
         self.error: BaseException | None = None
@@ -39,8 +44,12 @@ class TruthWriter:
         if self.error is not None:
             raise self.error
         with self._lock:
+            now = time.monotonic()
+            if not self._pending:
+                self._since = now
             self._pending.append(item)
-            if not flush and len(self._pending) < BATCH:
+            fresh = now - self._since < MAX_AGE_S
+            if not flush and len(self._pending) < BATCH and fresh:
                 return
             batch, self._pending = self._pending, []
             self._q.put(batch)  # under the lock: batches stay in order
