@@ -95,7 +95,13 @@ class Emulator:
         self.clock = Clock(clock)
         self.faults = list(faults)
         self.ctx = EmulatorContext(params, clock)
-        self.log = TruthWriter(TruthLog(log_path)) if log_path else None
+        # Lockstep: truth encoded on a writer thread while the tick waits for the next SYNC.
+        # Realtime: written inline as before (there the physics thread has idle time of its
+        # own, and one thread fewer competes with the SYNC answers for the GIL).
+        self.log: TruthWriter | TruthLog | None = None
+        if log_path:
+            log_file = TruthLog(log_path)
+            self.log = TruthWriter(log_file) if self.clock is Clock.LOCKSTEP else log_file
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._server: Any = None
