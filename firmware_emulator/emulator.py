@@ -312,7 +312,12 @@ class Emulator:
         if getattr(self, "bus", None) is not None:
             self.bus.shutdown()
         if self.log:
-            self._event("stop", f"{self.sync_count} SYNCs")
+            dropped = self.hub.dropped_for_clients if self.hub is not None else 0
+            text = f"{self.sync_count} SYNCs"
+            if dropped:  # realtime only: lockstep waits for slow clients instead
+                text += f", {dropped} frames dropped for slow python-can-remote clients"
+                log.warning(text)
+            self._event("stop", text)
             self.log.close()
         if self.world is not None:
             self.world.close()
