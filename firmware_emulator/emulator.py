@@ -7,6 +7,7 @@ serves on 127.0.0.1 (never another address); any number of clients (the driver,
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -19,8 +20,9 @@ from typing import Any
 import can
 import canopen
 
-from firmware_emulator.clock import LockstepGate, RealtimePacer
+from firmware_emulator.clock import RealtimePacer, TickSplit
 from firmware_emulator.context import EmulatorContext
+from firmware_emulator.link import Hub, Server
 from firmware_emulator.nodes.base import FirmwareNode
 from firmware_emulator.nodes.drive import DriveFirmware
 from firmware_emulator.nodes.gate import Gate
@@ -33,6 +35,7 @@ from firmware_emulator.nodes.sensors import (
     UltrasonicFirmware,
 )
 from firmware_emulator.physics.world import World
+from firmware_emulator.truth_writer import TruthWriter
 from roburoc_driver.bus import BusSpec, open_bus
 from roburoc_driver.errors import BusError, ConfigError
 from roburoc_driver.logs.mcap_log import Sink
@@ -101,11 +104,19 @@ class Emulator:
         self.ctx = EmulatorContext(params, clock)
         if live is not None and not log_path:
             log_path = os.devnull  # the live view alone: the same records, no file
-        self.log = TruthLog(log_path, live) if log_path else None
+        # Lockstep: truth encoded on a writer thread while the tick waits for the next SYNC.
+        # Realtime: written inline as before (there the physics thread has idle time of its
+        # own, and one thread fewer competes with the SYNC answers for the GIL).
+        self.log: TruthWriter | TruthLog | None = None
+        if log_path:
+            log_file = TruthLog(log_path, live)
+            self.log = TruthWriter(log_file) if self.clock is Clock.LOCKSTEP else log_file
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._server: Any = None
-        self.gate = LockstepGate()
+        self.hub: Hub | None = None
+        self.split = TickSplit()
+        self._tick_lock = threading.Lock()
         self.sync_count = 0
         self.error: BaseException | None = None
 
@@ -118,12 +129,12 @@ class Emulator:
             raise ConfigError(
                 f"the emulator serves python-can-remote on 127.0.0.1 only, not {host}"
             )
-        from can_remote import RemoteServer
-
         channel = f"roburoc-emulator-{port}"
+        hub = Hub(channel, block_clients=self.clock is Clock.LOCKSTEP)
         try:
-            self._server = RemoteServer("127.0.0.1", port, interface="virtual", channel=channel)
+            self._server = Server(port, channel, hub)
         except OSError as exc:
+            hub.shutdown()
             raise BusError(
                 f"cannot serve on 127.0.0.1:{port}: {exc.strerror} (another emulator running?)"
             ) from None
@@ -134,7 +145,8 @@ class Emulator:
             daemon=True,
         )
         t.start()
-        return can.Bus(interface="virtual", channel=channel)
+        self.hub = hub
+        return hub
 
     def _make_nodes(self) -> list[FirmwareNode]:
         nodes: list[FirmwareNode] = []
@@ -156,9 +168,12 @@ class Emulator:
         return nodes
 
     def start(self) -> None:
-        # Frames hop across 3-4 threads per SYNC; the default 5 ms GIL switch interval would
-        # add milliseconds of latency to every hop while the physics thread computes.
-        sys.setswitchinterval(0.0005)
+        # Realtime: a SYNC is answered on the bus thread while the physics thread computes;
+        # the default 5 ms GIL switch interval would delay every answer by milliseconds.
+        # Lockstep: the SYNC's receiver runs the whole tick; a short interval would only hand
+        # the GIL to the truth writer and the service thread in the middle of it, where they
+        # can run while the tick waits for the next SYNC (CPython's default interval).
+        sys.setswitchinterval(0.0005 if self.clock is Clock.REALTIME else 0.005)
         self.world = World(self.params, self.scene)
         self.world.settle()
         self.ctx.world = self.world
@@ -171,7 +186,10 @@ class Emulator:
         self.network.subscribe(COB_SYNC, self._on_sync)
         master = COB_HEARTBEAT + self.params.bus.master_node_id
         self.network.subscribe(master, self._on_master_heartbeat)
-        self.network.notifier = can.Notifier(self.bus, self.network.listeners, 0.5)
+        if self.hub is not None:
+            self.hub.listeners = self.network.listeners  # delivered on the receiving thread
+        else:
+            self.network.notifier = can.Notifier(self.bus, self.network.listeners, 0.5)
         for node in self.nodes:
             node.boot()
         self._event(
@@ -198,10 +216,16 @@ class Emulator:
         self.sync_count += 1
         counter = data[0] if len(data) >= 1 else None
         if self.clock is Clock.LOCKSTEP:
-            self.gate.post(counter)
+            self._lockstep_tick(counter)
         else:
-            for node in self.nodes:
-                node.on_sync(counter)
+            with self._batch():
+                for node in self.nodes:
+                    node.on_sync(counter)
+
+    def _batch(self) -> contextlib.AbstractContextManager[None]:
+        """One tick's TPDOs leave as one message on the batched link, marked as the answer to
+        the SYNC."""
+        return self.hub.batch(answer=True) if self.hub is not None else contextlib.nullcontext()
 
     def _on_master_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
         for node in self.nodes:
@@ -224,33 +248,53 @@ class Emulator:
                     self._event("fault", f"{node.spec.name} (node {fault.node_id}) silenced")
 
     def _step(self) -> None:
-        world = self.world
+        world, split = self.world, self.split
         dt = world.dt
+        t0 = time.perf_counter()
         for node in self.nodes:
             node.physics_step(world, dt)
+        t1 = time.perf_counter()
         world.step()
+        t2 = time.perf_counter()
+        split.firmware_s += t1 - t0
+        split.physics_s += t2 - t1
         if self.log and world.steps % self.params.physics.truth_decimation == 0:
             t_ns = time.time_ns() if self.clock is Clock.REALTIME else int(round(world.t * 1e9))
             self.log.state(world.truth(), t_ns)
+            split.logging_s += time.perf_counter() - t2
+
+    def _lockstep_tick(self, counter: int | None) -> None:
+        """Answer the SYNC (pending RPDOs actuated, due TPDOs sent as one batch), then advance
+        the physics one SYNC period, all on the thread that delivered the SYNC."""
+        if self._stop.is_set():
+            return
+        try:
+            with self._tick_lock:
+                split, world = self.split, self.world
+                t0 = time.perf_counter()
+                with self._batch():
+                    for node in self.nodes:
+                        node.on_sync(counter)
+                    t1 = time.perf_counter()
+                t2 = time.perf_counter()
+                split.firmware_s += t1 - t0
+                split.link_s += t2 - t1
+                period = self.nodes[0].sdo_value(0x1006) / 1e6  # set by the master, us
+                for _ in range(max(1, round(period / world.dt))):
+                    self._step()
+                split.tick_done()
+        except BaseException as exc:  # surface to the main thread, as a thread crash would
+            log.exception("lockstep tick failed")
+            self.error = exc
+            self._stop.set()
 
     def _physics(self) -> None:
-        world = self.world
-        if self.clock is Clock.REALTIME:
-            pacer = RealtimePacer(world.dt)
-            while not self._stop.is_set():
-                pacer.wait()
-                self._step()
-            return
+        if self.clock is not Clock.REALTIME:
+            return  # lockstep: the SYNC's receiver runs the tick (_lockstep_tick)
+        pacer = RealtimePacer(self.world.dt)
         while not self._stop.is_set():
-            item = self.gate.get(timeout=0.1)
-            if item is False:
-                continue
-            for node in self.nodes:
-                node.on_sync(item)
-            period = self.nodes[0].sdo_value(0x1006) / 1e6  # set by the master, us
-            n = max(1, round(period / world.dt))
-            for _ in range(n):
-                self._step()
+            pacer.wait()
+            self._step()
 
     def _event(self, kind: str, text: str) -> None:
         log.info("%s: %s", kind, text)
@@ -271,6 +315,8 @@ class Emulator:
 
     def stop(self) -> None:
         self._stop.set()
+        with self._tick_lock:
+            pass  # a lockstep tick under way ends before the world and the log close
         for t in self._threads:
             t.join(timeout=2.0)
         if getattr(self, "network", None) is not None and self.network.notifier:
@@ -283,7 +329,12 @@ class Emulator:
         if getattr(self, "nodes", None):
             self._event("counters", json.dumps(self.counters(), sort_keys=True))
         if self.log:
-            self._event("stop", f"{self.sync_count} SYNCs")
+            dropped = self.hub.dropped_for_clients if self.hub is not None else 0
+            text = f"{self.sync_count} SYNCs"
+            if dropped:  # realtime only: lockstep waits for slow clients instead
+                text += f", {dropped} frames dropped for slow python-can-remote clients"
+                log.warning(text)
+            self._event("stop", text)
             self.log.close()
         if self.world is not None:
             self.world.close()

@@ -81,6 +81,21 @@ class RunResult:
     sim_s: float = 0.0
     completed: bool = False
     final_estimate: Estimate | None = None
+    # Seconds spent per part of the loop's ticks: waiting for the TPDOs, the cycle (estimate,
+    # plan, control), encoding and sending the commands, writing the driver log.
+    split_s: dict[str, float] = field(
+        default_factory=lambda: dict.fromkeys(("wait", "driver", "send", "logging"), 0.0)
+    )
+
+    cpu_s: float = 0.0  # CPU of the driver process (all threads) during the ticks
+
+    def split_ms(self) -> dict[str, float]:
+        """Per-tick ms of each part, and the tick's wall time."""
+        n = max(self.ticks, 1)
+        out = {f"{k}_ms": 1e3 * v / n for k, v in self.split_s.items()}
+        out["tick_ms"] = 1e3 * self.wall_s / n
+        out["cpu_ms"] = 1e3 * self.cpu_s / n
+        return out
 
     def summary(self) -> dict:
         lat = np.array(self.lateness_ms) if self.lateness_ms else np.zeros(1)
@@ -148,6 +163,12 @@ class Loop:
         self._emcy: list[tuple[int, int]] = []
         master.emcy_callbacks.append(lambda node, code, reg: self._emcy.append((node, code)))
         self.schedule = SyncSchedule.build(cfg.rate_hz, params.sensors.own_rates())
+        # The batched link reports complete answers to SYNCs: wait for those, not a timeout.
+        on_answer = getattr(master.network.bus, "on_answer", None)
+        self.answered = on_answer is not None
+        if on_answer is not None:
+            on_answer.append(devices.on_answer)
+        self._syncs = 0  # SYNCs sent by the loop
 
     def _send_command(self, snap: Snapshot, out: Output) -> None:
         with self.master.batch():
@@ -158,13 +179,16 @@ class Loop:
 
     def _read(self, k: int, slot: Slot, last_n: int) -> tuple[Tick, set[int], float]:
         """SYNC, the tick's TPDOs, the snapshot and the supervision facts."""
-        self.master.heartbeat()
         counter = sync_counter(k)
-        self.master.send_sync(counter)
+        with self.master.batch():
+            self.master.heartbeat()
+            self.master.send_sync(counter)
+        self._syncs += 1
         expected = set(self.schedule.expected(counter))
         t_wait = time.monotonic()
-        timeout = self.pacer.tpdo_timeout(slot)
-        missing = self.devices.wait_for(expected, timeout) if expected else set()
+        timeout = self.pacer.tpdo_timeout(slot, self.answered)
+        answers = self._syncs if self.answered else None
+        missing = self.devices.wait_for(expected, timeout, answers) if expected else set()
         wait_ms = (time.monotonic() - t_wait) * 1e3
         if missing and k > 2:
             self.result.missing_tpdo_ticks += 1
@@ -202,6 +226,7 @@ class Loop:
         r, pacer = self.result, self.pacer
         state = CycleState()
         t0 = pacer.start()
+        cpu0 = time.process_time()
         self.master.tap.take_counts()
         k, n, last_n = 0, 0, -1  # ticks run, deadline slot, previous slot
         out: Output | None = None
@@ -210,11 +235,18 @@ class Loop:
             n = slot.n
             tick, missing, wait_ms = self._read(k, slot, last_n)
             last_n = n
+            t_cycle = time.perf_counter()
             state, out = self.cycle.step(state, tick)
             self._report(out.events)
             if out.finished:
                 break
+            t_send = time.perf_counter()
             self._send_command(tick.snap, out)
+            t_log = time.perf_counter()
+            split = r.split_s
+            split["wait"] += wait_ms / 1e3
+            split["driver"] += t_send - t_cycle
+            split["send"] += t_log - t_send
             end = time.monotonic()
             work_ms = (end - slot.start) * 1e3
             overrun = pacer.overran(end, slot)
@@ -234,12 +266,14 @@ class Loop:
                     "missing": sorted(missing),
                 }
                 self.log.tick(tick.t, tick.snap, out.est, out.ref, out.cmd, timing)
+                split["logging"] += time.perf_counter() - t_log
             k += 1
             n += 1
             r.ticks = k
         r.completed = state.completed
         r.skipped = pacer.skipped
         r.wall_s = time.monotonic() - t0
+        r.cpu_s = time.process_time() - cpu0
         r.sim_s = n * self.T
         r.bus_load_percent = measured_load_percent(
             self.master.tap.take_counts(), r.wall_s, self.p.bus.bitrate
