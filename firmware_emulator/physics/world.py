@@ -2,7 +2,9 @@
 
 Only the firmware nodes call in here; nothing in this module touches the bus.  Friction is
 the product of ground (1.0) and wheel friction, so setting each wheel's friction to mu(x)
-under it gives every scene its friction patch without splitting the ground.
+under it gives every scene its friction patch without splitting the ground.  With the slip
+tyre (``tyre.py``, the default) that mu(x) is the peak, scaled each step by the wheel's slip;
+``tyre=coulomb`` keeps one mu whatever the slip.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ with quiet_fds():  # pybullet prints its build time to stdout on import
 import contextlib
 
 from firmware_emulator.physics.robot import WHEEL_LINKS, robot_urdf
+from firmware_emulator.physics.tyre import SlipTyres, wheel_contacts
 from roburoc_driver.logs.truth import Contact, TruthState
 from roburoc_driver.model.params import Geometry, Params
 from roburoc_driver.model.terrain import Scene
@@ -95,6 +98,15 @@ class World:
                 contactDamping=ph.tyre_damping,
                 anisotropicFriction=[1.0, ph.tyre_lateral_ratio, 1.0],  # local y = the axle
             )
+        self.tyre_model = scene.tyre or params.tyre.model
+        self.tyres = SlipTyres(
+            c,
+            self.robot,
+            self.wheel_joints,
+            self.ground_ids,
+            params.tyre,
+            params.geometry.wheel_radius,
+        )
         self._read_joints()
 
     # --- building -------------------------------------------------------------------------
@@ -234,6 +246,9 @@ class World:
         return (abs(states[0][3]) + abs(states[1][3])) / 2
 
     def _update_friction(self) -> None:
+        if self.tyre_model == "slip":
+            self.tyres.update(self.scene.mu_at)
+            return
         for i, link in enumerate(self.wheel_joints):
             x = self.client.getLinkState(self.robot, link)[0][0] if self.scene.patch_mu else 0.0
             mu = self.scene.mu_at(x)
@@ -353,8 +368,35 @@ class World:
             pitch_joints=(self.q[6], self.q[7]),
             coupling_torque=self.coupling_torque(),
             roll_joints=(self.q[8], self.q[9]),
-            contacts=tuple(self.contacts()),
+            **self._tyre_truth(),
         )
+
+    def _tyre_truth(self) -> dict:
+        """The contacts of :meth:`contacts` with ground and face apart, wheel-centre
+        velocities, slip, the friction limit in force and the slip power (``tyre.py``)."""
+        c, t = self.client, self.tyres
+        states = c.getLinkStates(self.robot, self.wheel_joints, computeLinkVelocity=1)
+        split = wheel_contacts(c, self.robot, self.wheel_joints, self.ground_ids, states)
+        t.measure(split)
+        mu = t.mu if self.tyre_model == "slip" else self._wheel_mu
+        contacts = (
+            Contact(
+                total.normal_N,
+                total.tangential_N,
+                w.ground_normal,
+                w.ground_tangential,
+                w.face_normal,
+                w.face_tangential,
+            )
+            for total, w in zip(self.contacts(), split, strict=True)
+        )
+        return {
+            "contacts": tuple(contacts),
+            "wheel_velocities": tuple(float(v) for st in states for v in st[6]),
+            "slip_ratios": tuple(t.kappa),
+            "mu_available": tuple(float(m) if m is not None else 0.0 for m in mu),
+            "slip_power": tuple(w.slip_power for w in split),
+        }
 
     def close(self) -> None:
         with contextlib.suppress(pybullet.error):

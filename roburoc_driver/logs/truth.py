@@ -5,7 +5,7 @@ steps) and ``/truth/events`` (:class:`EmulatorEvent`).  Log time: simulated time
 lockstep, wall time in realtime.  docs/topics.md documents the fields.
 
 ``roburoc.TruthState`` is protobuf written with every field present, so each message has
-the same 337 bytes and a chunk's messages are read by numpy in one call
+the same 1,051 bytes and a chunk's messages are read by numpy in one call
 (:data:`STATE_DTYPE`); any protobuf reader decodes it with the schema in the file.  The
 true pose also goes out in the Foxglove SDK's schemas (``/truth/pose``, ``/truth/tf``:
 frame ``world`` -> ``truth``) so Foxglove shows it beside the driver's estimate.
@@ -42,50 +42,101 @@ _LAYOUT = [(k, i + 1, 1) for i, k in enumerate(_SCALARS)] + [
     ("coupling_torque", 13, 1),
 ]
 _CONTACTS_FIELD = 14
+# Issue 10 (after the contacts, numbers 15-18): per wheel, FL..RR.
+_LAYOUT_2 = [
+    ("wheel_velocities", 15, 18),  # wheel-centre velocity, world frame: (vx, vy, vz) x 6
+    ("slip_ratios", 16, 6),
+    ("mu_available", 17, 6),
+    ("slip_power", 18, 6),
+]
+_CONTACT_FIELDS = (
+    "normal_N",
+    "tangential_N",
+    "ground_normal_N",
+    "ground_tangential_N",
+    "face_normal_N",
+    "face_tangential_N",
+)
 STATE_SCHEMA_NAME = "roburoc.TruthState"
 STATE_SCHEMA = file_descriptor_set(
     "roburoc",
     {
-        "Contact": [("normal_N", 1, "double", False), ("tangential_N", 2, "double", False)],
+        "Contact": [(k, i + 1, "double", False) for i, k in enumerate(_CONTACT_FIELDS)],
         "TruthState": [(k, n, "double", c > 1) for k, n, c in _LAYOUT]
-        + [("contacts", _CONTACTS_FIELD, "Contact", True)],
+        + [("contacts", _CONTACTS_FIELD, "Contact", True)]
+        + [(k, n, "double", c > 1) for k, n, c in _LAYOUT_2],
     },
     "TruthState",
 )
 
 
+def _varint(n: int) -> list[int]:
+    out = []
+    while True:
+        b, n = n & 0x7F, n >> 7
+        out.append(b | (0x80 if n else 0))
+        if not n:
+            return out
+
+
+def _heads(layout: list[tuple[str, int, int]]) -> list[list[int]]:
+    """The bytes before each field's doubles: tag (and the packed length), as varints."""
+    return [
+        _varint((n << 3) | 1) if c == 1 else [*_varint((n << 3) | 2), *_varint(8 * c)]
+        for _, n, c in layout
+    ]
+
+
+_HEADS, _HEADS_2 = _heads(_LAYOUT), _heads(_LAYOUT_2)
+_CONTACT_SIZE = 9 * len(_CONTACT_FIELDS)
+_CONTACT_HEAD = [(_CONTACTS_FIELD << 3) | 2, *_varint(_CONTACT_SIZE)]
+_CONTACT_TAGS = [((i + 1) << 3) | 1 for i in range(len(_CONTACT_FIELDS))]
+
+
 def _state_struct() -> tuple[struct.Struct, np.dtype]:
     """The one wire layout: a struct to write it, a numpy dtype (offsets) to read it.  A
-    scalar is tag + 8 bytes; a packed field tag + length + 8 n; a contact tag + length +
-    (tag + 8) x 2."""
+    scalar is tag + 8 bytes; a packed field tag + length varint + 8 n; a contact tag +
+    length + (tag + 8) x 6."""
     fmt, names, formats, offsets, off = "<", [], [], [], 0
-    for k, _, c in _LAYOUT:
-        head = 1 if c == 1 else 2
-        fmt += "Bd" if c == 1 else f"BB{c}d"
-        names.append(k)
-        formats.append("<f8" if c == 1 else ("<f8", c))
-        offsets.append(off + head)
-        off += head + 8 * c
+
+    def fields(layout: list[tuple[str, int, int]], heads: list[list[int]]) -> None:
+        nonlocal fmt, off
+        for (k, _, c), head in zip(layout, heads, strict=True):
+            fmt += "B" * len(head) + ("d" if c == 1 else f"{c}d")
+            names.append(k)
+            formats.append("<f8" if c == 1 else ("<f8", c))
+            offsets.append(off + len(head))
+            off += len(head) + 8 * c
+
+    fields(_LAYOUT, _HEADS)
     for j in range(6):
-        fmt += "BBBdBd"
-        names += [f"normal_N{j}", f"tangential_N{j}"]
-        formats += ["<f8", "<f8"]
-        offsets += [off + 3, off + 12]
-        off += 20
+        fmt += "B" * len(_CONTACT_HEAD) + "Bd" * len(_CONTACT_FIELDS)
+        off += len(_CONTACT_HEAD)
+        for i, k in enumerate(_CONTACT_FIELDS):
+            names.append(f"{k}{j}")
+            formats.append("<f8")
+            offsets.append(off + 9 * i + 1)
+        off += _CONTACT_SIZE
+    fields(_LAYOUT_2, _HEADS_2)
     dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": off})
     return struct.Struct(fmt), dtype
 
 
 _STATE, STATE_DTYPE = _state_struct()
-_HEADS = [((n << 3) | (1 if c == 1 else 2), 8 * c) for _, n, c in _LAYOUT]
-_CONTACT_HEAD = ((_CONTACTS_FIELD << 3) | 2, 18, 0x09)
 EMULATOR_EVENT_SCHEMA = obj({"t": NUM, "kind": STR, "text": STR})
 
 
 @dataclass(frozen=True)
 class Contact:
+    """One wheel's contact forces: totals over every contact point (ground and a step's
+    face together), then ground (normal within 45 deg of vertical) and face apart."""
+
     normal_N: float
-    tangential_N: float
+    tangential_N: float  # |sum of the friction vectors|
+    ground_normal_N: float = 0.0
+    ground_tangential_N: float = 0.0
+    face_normal_N: float = 0.0
+    face_tangential_N: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -106,16 +157,27 @@ class TruthState:
     coupling_torque: float
     roll_joints: tuple[float, float]
     contacts: tuple[Contact, ...]  # per wheel, FL..RR
+    wheel_velocities: tuple[float, ...] = (0.0,) * 18  # (vx, vy, vz) m/s world, per wheel
+    slip_ratios: tuple[float, ...] = (0.0,) * 6  # longitudinal slip ratio (tyre.py)
+    mu_available: tuple[float, ...] = (0.0,) * 6  # the friction limit in force
+    slip_power: tuple[float, ...] = (0.0,) * 6  # W, |F_T . v_slip| over the contact points
 
     def encode(self) -> bytes:
         """One roburoc.TruthState message, every field present (the fixed layout)."""
         vals: list[float | int] = []
-        for (tag, size), (k, _, c) in zip(_HEADS, _LAYOUT, strict=True):
-            v = getattr(self, k)
-            vals += [tag, float(v)] if c == 1 else [tag, size, *map(float, v)]
-        tag, size, t1 = _CONTACT_HEAD
+
+        def fields(layout: list[tuple[str, int, int]], heads: list[list[int]]) -> None:
+            for head, (k, _, c) in zip(heads, layout, strict=True):
+                v = getattr(self, k)
+                vals.extend(head)
+                vals.extend([float(v)] if c == 1 else map(float, v))
+
+        fields(_LAYOUT, _HEADS)
         for ct in self.contacts:
-            vals += [tag, size, t1, float(ct.normal_N), 0x11, float(ct.tangential_N)]
+            vals.extend(_CONTACT_HEAD)
+            for tag, k in zip(_CONTACT_TAGS, _CONTACT_FIELDS, strict=True):
+                vals += [tag, float(getattr(ct, k))]
+        fields(_LAYOUT_2, _HEADS_2)
         return _STATE.pack(*vals)
 
     def to_json(self) -> dict[str, Any]:
@@ -127,9 +189,8 @@ class TruthState:
             "pitch_joints": list(self.pitch_joints),
             "roll_joints": list(self.roll_joints),
             "coupling_torque": self.coupling_torque,
-            "contacts": [
-                {"normal_N": c.normal_N, "tangential_N": c.tangential_N} for c in self.contacts
-            ],
+            "contacts": [{k: getattr(c, k) for k in _CONTACT_FIELDS} for c in self.contacts],
+            **{k: list(getattr(self, k)) for k, _, _ in _LAYOUT_2},
         }
 
 
@@ -182,9 +243,18 @@ class Truth:
     wheel_speeds: np.ndarray  # (n, 6)
     wheel_torques: np.ndarray  # (n, 6) applied motor torque, N m
     log_time_ns: np.ndarray
-    normal: np.ndarray  # (n, 6)
+    normal: np.ndarray  # (n, 6) ground and face together
     tangential: np.ndarray  # (n, 6)
     truncated: bool
+    # Issue 10 (None in a Truth built without them): (n, 6) unless said
+    ground_normal: np.ndarray | None = None
+    ground_tangential: np.ndarray | None = None
+    face_normal: np.ndarray | None = None
+    face_tangential: np.ndarray | None = None
+    wheel_velocities: np.ndarray | None = None  # (n, 6, 3)
+    slip_ratios: np.ndarray | None = None
+    mu_available: np.ndarray | None = None
+    slip_power: np.ndarray | None = None
 
 
 def _chunk_states(data: bytes, offsets: np.ndarray) -> np.ndarray:
@@ -203,6 +273,9 @@ def _chunk_states(data: bytes, offsets: np.ndarray) -> np.ndarray:
     for off, n in zip(offsets.tolist(), lengths.tolist(), strict=True):
         m = dec(data[off + 31 : off + 9 + n])
         m["contacts"] = tuple(Contact(**c) for c in m["contacts"])
+        for k, _, c in _LAYOUT_2:  # an older writer's message: without them (zeros)
+            if len(m.get(k) or ()) != c:
+                m.pop(k, None)
         rows.append(TruthState(**m).encode())
     return np.frombuffer(b"".join(rows), STATE_DTYPE)
 
@@ -238,6 +311,14 @@ def read_truth(path: str | FsPath) -> tuple[Truth, Health]:
         normal=six("normal_N"),
         tangential=six("tangential_N"),
         truncated=scan.health.truncated,
+        ground_normal=six("ground_normal_N"),
+        ground_tangential=six("ground_tangential_N"),
+        face_normal=six("face_normal_N"),
+        face_tangential=six("face_tangential_N"),
+        wheel_velocities=a["wheel_velocities"].reshape(-1, 6, 3).copy(),
+        slip_ratios=a["slip_ratios"].reshape(-1, 6).copy(),
+        mu_available=a["mu_available"].reshape(-1, 6).copy(),
+        slip_power=a["slip_power"].reshape(-1, 6).copy(),
     )
     return truth, scan.health
 

@@ -8,6 +8,7 @@ typo in a parameter file never silently falls back to a default.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -15,6 +16,7 @@ from pathlib import Path
 from typing import Any, get_type_hints
 
 from roburoc_driver.errors import ConfigError
+from roburoc_driver.model.terrain import TYRE_MODELS
 from roburoc_driver.spec import read_input
 
 
@@ -106,6 +108,27 @@ class Physics:
 
 
 @dataclass(frozen=True)
+class Tyre:
+    """Slip-dependent tyre-ground friction (``firmware_emulator/physics/tyre.py``): the
+    Coulomb limit each physics step is mu_peak (the scene's mu) times
+    :meth:`available_ratio` of the wheel's combined slip."""
+
+    model: str  # "slip" or "coulomb": the default when a scene names none
+    sliding_ratio: float  # mu_slide / mu_peak
+    slip_at_peak: float  # |slip| up to which the peak holds (static grip included)
+    falloff_slip: float  # slip beyond the peak over which the excess over sliding decays 1/e
+    slip_velocity_eps: float  # m/s, regularises the slip ratio near standstill
+
+    def available_ratio(self, slip: float) -> float:
+        """mu_avail / mu_peak at combined slip magnitude ``slip`` (>= 0)."""
+        excess = abs(slip) - self.slip_at_peak
+        if excess <= 0.0:
+            return 1.0
+        r = self.sliding_ratio
+        return r + (1.0 - r) * math.exp(-excess / self.falloff_slip)
+
+
+@dataclass(frozen=True)
 class Bus:
     bitrate: int
     heartbeat_ms: int
@@ -146,6 +169,7 @@ class Params:
     drive: Drive
     sensors: Sensors
     physics: Physics
+    tyre: Tyre
     bus: Bus
     loop: Loop
     kinematic: Kinematic
@@ -180,6 +204,9 @@ def build_section(cls: type, table: Any, where: str) -> Any:
             value = float(value)
             if value != value:
                 raise ConfigError(f"{key}: NaN is not a parameter")
+        elif hint is str:
+            if not isinstance(value, str):
+                raise ConfigError(f"{key}: expected a string, got {value!r}")
         else:  # tuple of floats
             if not isinstance(value, list) or not all(isinstance(v, int | float) for v in value):
                 raise ConfigError(f"{key}: expected a list of numbers, got {value!r}")
@@ -231,6 +258,14 @@ def _validate(p: Params) -> None:
     for key, value in positive.items():
         if not value > 0:
             raise ConfigError(f"{p.source}: {key} must be > 0, got {value}")
+    t = p.tyre
+    if t.model not in TYRE_MODELS:
+        raise ConfigError(f"{p.source}: tyre.model must be one of {', '.join(TYRE_MODELS)}")
+    if not 0.0 < t.sliding_ratio <= 1.0:
+        raise ConfigError(f"{p.source}: tyre.sliding_ratio must be in (0, 1]")
+    for key in ("slip_at_peak", "falloff_slip", "slip_velocity_eps"):
+        if not getattr(t, key) > 0:
+            raise ConfigError(f"{p.source}: tyre.{key} must be > 0")
     if p.physics.truth_decimation < 1:
         raise ConfigError(f"{p.source}: physics.truth_decimation must be >= 1")
 

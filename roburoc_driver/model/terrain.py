@@ -3,7 +3,9 @@ driver (which knows the map, not the truth).
 
 A scene is ``NAME[:key=value,...]`` or a TOML file with ``scene = "NAME"`` and the same keys.
 Every scene takes ``mu`` and one friction patch ``patch_mu, patch_x, patch_length``
-(mu = patch_mu for patch_x <= x <= patch_x + patch_length).
+(mu = patch_mu for patch_x <= x <= patch_x + patch_length), and ``tyre=slip|coulomb``
+(the emulator's tyre-ground contact, default ``[tyre] model`` of the parameters: ``slip``).
+In the slip model mu and patch_mu are the tyre's peak.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from roburoc_driver.errors import ConfigError
 from roburoc_driver.spec import parse_spec, read_input
 
 FRICTION_KEYS = {"mu": None, "patch_mu": None, "patch_x": 0.0, "patch_length": 0.0}
+TYRE_MODELS = ("slip", "coulomb")  # the emulator's tyre-ground contact (params [tyre] model)
 BOX_LENGTH = 50.0  # m: the top of a step or the last stair runs on this far
 
 
@@ -157,6 +160,7 @@ class Scene:
     patch_mu: float | None = None
     patch_x: float = 0.0
     patch_length: float = 0.0
+    tyre: str | None = None  # slip or coulomb; None: the parameters' [tyre] model
 
     def get(self, key: str) -> float:
         return self.values.get(key, SCENES[self.name][key])
@@ -173,7 +177,8 @@ class Scene:
             items.update(
                 patch_mu=self.patch_mu, patch_x=self.patch_x, patch_length=self.patch_length
             )
-        return self.name + ":" + ",".join(f"{k}={v:g}" for k, v in items.items())
+        text = self.name + ":" + ",".join(f"{k}={v:g}" for k, v in items.items())
+        return text + (f",tyre={self.tyre}" if self.tyre else "")
 
     def height(self, x: float, y: float = 0.0) -> float:
         """Ground height at (x, y), m."""
@@ -210,9 +215,13 @@ def scene_from_mapping(name: str, items: dict[str, object], default_mu: float = 
         raise ConfigError(
             f"unknown scene {name!r}: choose one of {', '.join(SCENES)} or a .toml file"
         )
-    allowed = set(SCENES[name]) | set(FRICTION_KEYS)
+    allowed = set(SCENES[name]) | set(FRICTION_KEYS) | {"tyre"}
     values: dict[str, float] = {}
     friction: dict[str, float] = {}
+    items = dict(items)
+    tyre = items.pop("tyre", None)
+    if tyre is not None and tyre not in TYRE_MODELS:
+        raise ConfigError(f"scene tyre must be one of {', '.join(TYRE_MODELS)}, got {tyre!r}")
     for key, raw in items.items():
         if key not in allowed:
             raise ConfigError(
@@ -243,7 +252,7 @@ def scene_from_mapping(name: str, items: dict[str, object], default_mu: float = 
             raise ConfigError(f"scene {name} {key}={values[key]:g} outside [{lo:g}, {hi:g}]")
     if "steps" in values and values["steps"] != int(values["steps"]):
         raise ConfigError("scene stairs steps must be an integer")
-    return Scene(name, values, mu, patch_mu, friction.get("patch_x", 0.0), length)
+    return Scene(name, values, mu, patch_mu, friction.get("patch_x", 0.0), length, tyre)
 
 
 def parse_scene(text: str, default_mu: float = 0.8) -> Scene:

@@ -1,0 +1,160 @@
+"""Slip-dependent tyre-ground friction: each wheel's Coulomb limit follows its slip.
+
+pybullet's contact friction is Coulomb (one coefficient per pair of bodies, the product of
+both bodies' ``lateralFriction``; the ground's is 1).  Two ways to give it a slip curve: turn
+the solver's friction off for the wheels and apply tyre forces as external forces, or keep
+the solver's friction and set its coefficient from the slip before every step.  This module
+does the second, because
+
+- the contact stays a complementarity problem solved implicitly with the normal force of
+  the same step: a wheel below its limit sticks (static grip: the robot holds on a slope
+  and stands still with brakes on), and nothing is integrated explicitly, so the 500 Hz
+  step (``physics.dt`` 2 ms) stays stable however stiff the slip curve; explicit forces
+  F(slip) would need a slip relaxation length and a step well below the time constant
+  ``relaxation / v`` (a few ms at 1 m/s);
+- ground truth stays the solver's own contact forces (``getContactPoints``).
+
+The limit is mu_avail = mu_peak(x) * ``Tyre.available_ratio(sigma)`` (``model/params.py``):
+1 up to ``slip_at_peak``, falling to ``sliding_ratio`` beyond, where mu_peak is the scene's
+``mu`` (or its friction patch) under the wheel and sigma = hypot(kappa, lateral) the
+combined slip of the wheel's main contact (largest normal force):
+
+    kappa   = (omega r - v_t) / max(|v_t|, |omega r|, v_eps)   (longitudinal slip ratio)
+    lateral = v_a / max(|v_t|, |omega r|, v_eps)              (tan of the slip angle)
+
+with v_t the wheel-centre velocity along the rolling direction t = axle x n (n the contact
+normal: on a step's face t points up the face), v_a along the axle, omega the wheel's
+angular velocity about its axle (module rotation included).  ``v_eps`` keeps the ratios
+finite and small at standstill.  The lateral/longitudinal ellipse of the limit is the
+wheel's anisotropic friction (``physics.tyre_lateral_ratio``).  The slip is read after one
+step and acts on the next: one step (2 ms) of lag.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from roburoc_driver.model.params import Tyre
+
+FACE_NZ = math.cos(math.radians(45.0))  # a contact whose normal is steeper is a face
+
+
+@dataclass(frozen=True)
+class WheelContact:
+    """What one wheel's contacts say after a step (ground and face apart)."""
+
+    ground_normal: float = 0.0  # N
+    ground_tangential: float = 0.0  # N, |f_T|
+    face_normal: float = 0.0
+    face_tangential: float = 0.0
+    normal_dir: tuple[float, float, float] = (0.0, 0.0, 1.0)  # of the main contact
+    slip_power: float = 0.0  # W, sum over contact points of |F_T . v_slip|
+
+
+def slip(
+    v_centre: np.ndarray,
+    omega: np.ndarray,
+    axle: np.ndarray,
+    normal: np.ndarray,
+    radius: float,
+    v_eps: float,
+) -> tuple[float, float]:
+    """(kappa, lateral) of a wheel: see the module docstring."""
+    t = np.cross(axle, normal)
+    nt = float(np.linalg.norm(t))
+    if nt < 1e-9:  # axle along the normal: no rolling direction
+        return 0.0, 0.0
+    t = t / nt
+    v_t = float(v_centre @ t)
+    wr = float(omega @ axle) * radius
+    den = max(abs(v_t), abs(wr), v_eps)
+    return (wr - v_t) / den, float(v_centre @ axle) / den
+
+
+def wheel_contacts(
+    client, robot: int, wheel_links: Sequence[int], ground_ids: Sequence[int], states=None
+) -> list[WheelContact]:
+    """Every wheel's contacts with the terrain in one query, split by normal direction
+    (``states``: the wheels' ``getLinkStates`` with velocities, when already read)."""
+    index = {link: i for i, link in enumerate(wheel_links)}
+    grounds = set(ground_ids)
+    if states is None:
+        states = client.getLinkStates(robot, list(wheel_links), computeLinkVelocity=1)
+    acc = [[0.0, np.zeros(3), 0.0, np.zeros(3), 0.0, -1.0, (0.0, 0.0, 1.0)] for _ in index]
+    for cp in client.getContactPoints(bodyA=robot):
+        i = index.get(cp[3])
+        if i is None or cp[2] not in grounds:
+            continue
+        n = np.array(cp[7])  # on the ground, towards the wheel
+        f_t = cp[10] * np.array(cp[11]) + cp[12] * np.array(cp[13])
+        st = states[i]
+        v = np.array(st[6]) + np.cross(np.array(st[7]), np.array(cp[5]) - np.array(st[0]))
+        a = acc[i]
+        k = 0 if n[2] >= FACE_NZ else 2
+        a[k] += cp[9]
+        a[k + 1] = a[k + 1] + f_t
+        a[4] += abs(float(f_t @ v))
+        if cp[9] > a[5]:
+            a[5], a[6] = cp[9], tuple(float(x) for x in n)
+    return [
+        WheelContact(
+            a[0], float(np.linalg.norm(a[1])), a[2], float(np.linalg.norm(a[3])), a[6], a[4]
+        )
+        for a in acc
+    ]
+
+
+class SlipTyres:
+    """The six wheels' slip, measured after each step, and the friction limit it sets."""
+
+    def __init__(
+        self,
+        client,
+        robot: int,
+        wheel_links: Sequence[int],
+        ground_ids: Sequence[int],
+        tyre: Tyre,
+        radius: float,
+    ) -> None:
+        self.client, self.robot = client, robot
+        self.links, self.ground_ids = list(wheel_links), list(ground_ids)
+        self.tyre, self.radius = tyre, radius
+        n = len(self.links)
+        self.kappa = [0.0] * n
+        self.lateral = [0.0] * n
+        self.mu = [math.nan] * n  # the limit in force, mu_avail
+        self.x = [0.0] * n  # wheel-centre x, for friction patches
+
+    def measure(self, contacts: list[WheelContact] | None = None) -> list[WheelContact]:
+        """Slip of every wheel from the physics state now (its main contact's normal; the
+        ground's z when in the air)."""
+        c = self.client
+        states = c.getLinkStates(self.robot, self.links, computeLinkVelocity=1)
+        if contacts is None:
+            contacts = wheel_contacts(c, self.robot, self.links, self.ground_ids, states)
+        for i, (st, wc) in enumerate(zip(states, contacts, strict=True)):
+            rot = np.array(c.getMatrixFromQuaternion(st[5])).reshape(3, 3)
+            k, lat = slip(
+                np.array(st[6]),
+                np.array(st[7]),
+                rot[:, 1],  # the wheel link's y: its axle
+                np.array(wc.normal_dir),
+                self.radius,
+                self.tyre.slip_velocity_eps,
+            )
+            self.kappa[i], self.lateral[i], self.x[i] = k, lat, st[0][0]
+        return contacts
+
+    def update(self, mu_at: Callable[[float], float]) -> None:
+        """Set each wheel's friction limit for the next step from the slip measured now."""
+        self.measure()
+        for i, link in enumerate(self.links):
+            sigma = math.hypot(self.kappa[i], self.lateral[i])
+            mu = mu_at(self.x[i]) * self.tyre.available_ratio(sigma)
+            if mu != self.mu[i]:
+                self.client.changeDynamics(self.robot, link, lateralFriction=mu)
+                self.mu[i] = mu
