@@ -15,7 +15,7 @@ from cli.common import handle_errors, params_option, parse_list, print_json
 def analyze() -> None:
     """Experiments judged by ground truth or the quasi-static model: `tracking` (controllers
     x speeds), `traction` (ellipses and sigma over a step), `step` (one crossing) and
-    `clearance` (largest step against mu)."""
+    `clearance` (largest step against mu) and `tyre` (the emulator's tyre curve on a rig)."""
 
 
 @analyze.command("tracking")
@@ -162,6 +162,10 @@ def _register() -> None:
 
     analyze.add_command(step)
     analyze.add_command(clearance)
+
+    from cli.analyze_tyre import tyre
+
+    analyze.add_command(tyre)
 
 
 _register()

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from roburoc_driver.model.params import Tyre
+from roburoc_driver.model.params import Physics, Tyre
 
 FACE_NZ = math.cos(math.radians(45.0))  # a contact whose normal is steeper is a face
 
@@ -53,6 +53,18 @@ class WheelContact:
     face_tangential: float = 0.0
     normal_dir: tuple[float, float, float] = (0.0, 0.0, 1.0)  # of the main contact
     slip_power: float = 0.0  # W, sum over contact points of |F_T . v_slip|
+
+
+def tyre_dynamics(client, body: int, link: int, ph: Physics) -> None:
+    """A wheel's contact as the emulator has it (the robot and the ``analyze tyre`` rig)."""
+    # Tyre compliance: soft contact gives continuous normal forces (ground truth).
+    client.changeDynamics(
+        body,
+        link,
+        contactStiffness=ph.tyre_stiffness,
+        contactDamping=ph.tyre_damping,
+        anisotropicFriction=[1.0, ph.tyre_lateral_ratio, 1.0],  # local y = the axle
+    )
 
 
 def slip(

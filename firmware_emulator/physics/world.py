@@ -25,7 +25,7 @@ with quiet_fds():  # pybullet prints its build time to stdout on import
 import contextlib
 
 from firmware_emulator.physics.robot import WHEEL_LINKS, robot_urdf
-from firmware_emulator.physics.tyre import SlipTyres, wheel_contacts
+from firmware_emulator.physics.tyre import SlipTyres, tyre_dynamics, wheel_contacts
 from roburoc_driver.logs.truth import Contact, TruthState
 from roburoc_driver.model.params import Geometry, Params
 from roburoc_driver.model.terrain import Scene
@@ -88,16 +88,8 @@ class World:
         c.changeConstraint(
             self._gear, gearRatio=1, maxForce=params.hydraulics.pump_max_torque, erp=0.2
         )
-        ph = params.physics
         for j in self.wheel_joints:
-            # Tyre compliance: soft contact gives continuous normal forces (ground truth).
-            c.changeDynamics(
-                self.robot,
-                j,
-                contactStiffness=ph.tyre_stiffness,
-                contactDamping=ph.tyre_damping,
-                anisotropicFriction=[1.0, ph.tyre_lateral_ratio, 1.0],  # local y = the axle
-            )
+            tyre_dynamics(c, self.robot, j, params.physics)
         self.tyre_model = scene.tyre or params.tyre.model
         self.tyres = SlipTyres(
             c,

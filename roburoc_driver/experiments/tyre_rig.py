@@ -1,0 +1,193 @@
+"""A single-wheel tyre rig in the emulator's physics (``roburoc analyze tyre``).
+
+One RobuROC6 wheel (radius, mass, inertia, tyre contact of the parameter file) hangs from a
+carriage on a flat ground of friction ``mu``: a prismatic joint along x held at speed ``v``
+by a stiff velocity motor, a free vertical prismatic joint loaded by a sixth of the robot's
+weight, and the wheel's own joint held at omega = v / (r (1 - s)), which sets the slip ratio
+to s = (omega r - v) / (omega r) (the emulator's definition, ``physics/tyre.py``).  The
+friction of the wheel follows its measured slip exactly as on the robot (``SlipTyres``).
+The traction force is read back from the physics: the reaction of the carriage's x motor
+(``getJointState``: the force it applies to hold the speed), divided by the contact's
+normal force (``getContactPoints``), averaged over the last part of each slip's run.  Not
+from the formula: a solver that did not honour the limit would show here.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_emulator.physics.quiet import quiet_fds
+from firmware_emulator.physics.tyre import SlipTyres, tyre_dynamics
+from roburoc_driver.errors import ConfigError
+from roburoc_driver.model.params import Params
+
+with quiet_fds():
+    import pybullet
+    from pybullet_utils.bullet_client import BulletClient
+
+DEFAULT_SLIPS = (0.0, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.75, 0.9)
+SETTLE_S = 0.3  # s at each slip before averaging (the motors and the contact settle)
+AVERAGE_S = 0.2  # s averaged
+HOLD_FORCE = 1.0e5  # N and N m: the rig's motors are stiff enough to impose their speeds
+
+
+@dataclass(frozen=True)
+class RigRow:
+    slip_set: float
+    slip_ratio: float  # measured by the emulator's tyre code, mean over the window
+    traction_ratio: float  # |F_x| / N from the carriage's reaction and the contact
+    traction_ratio_std: float  # of the per-step ratios over the window
+    normal_N: float
+    mu_available: float  # the limit the emulator set, mean over the window
+
+    def as_dict(self) -> dict[str, float]:
+        return {
+            "slip_set": self.slip_set,
+            "slip_ratio": self.slip_ratio,
+            "traction_ratio": self.traction_ratio,
+            "traction_ratio_std": self.traction_ratio_std,
+            "normal_N": self.normal_N,
+            "mu_available": self.mu_available,
+        }
+
+
+def _inertial(m: float, ixx: float, iyy: float, izz: float) -> str:
+    return (
+        f'<inertial><mass value="{m}"/>'
+        f'<inertia ixx="{ixx}" iyy="{iyy}" izz="{izz}" ixy="0" ixz="0" iyz="0"/></inertial>'
+    )
+
+
+def rig_urdf(p: Params) -> str:
+    g, m = p.geometry, p.mass
+    r, w = g.wheel_radius, g.wheel_width
+    load = m.total / 6 - m.wheel  # kg on the hub: the wheel carries a sixth of the robot
+    i_side = max(m.wheel * (3 * r * r + w * w) / 12, 0.51 * m.wheel_inertia)
+    return (
+        '<?xml version="1.0"?><robot name="tyre_rig">'
+        f'<link name="base">{_inertial(0.0, 0, 0, 0)}</link>'
+        f'<link name="carriage">{_inertial(1.0, 0.01, 0.01, 0.01)}</link>'
+        f'<link name="hub">{_inertial(load, 1.0, 1.0, 1.0)}</link>'
+        f'<link name="wheel">{_inertial(m.wheel, i_side, m.wheel_inertia, i_side)}'
+        f'<collision><geometry><sphere radius="{r}"/></geometry></collision></link>'
+        '<joint name="x" type="prismatic"><parent link="base"/><child link="carriage"/>'
+        '<axis xyz="1 0 0"/><limit lower="-1000" upper="1000" effort="0" velocity="100"/>'
+        "</joint>"
+        '<joint name="z" type="prismatic"><parent link="carriage"/><child link="hub"/>'
+        '<axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="0" velocity="100"/></joint>'
+        '<joint name="spin" type="continuous"><parent link="hub"/><child link="wheel"/>'
+        '<axis xyz="0 1 0"/></joint></robot>'
+    )
+
+
+class TyreRig:
+    """The rig in its own pybullet client (close it, or use it as a context manager)."""
+
+    def __init__(self, params: Params, mu: float, tyre: str | None = None) -> None:
+        if not (math.isfinite(mu) and 0.0 < mu <= 3.0):
+            raise ConfigError("--mu must be in (0, 3]")
+        self.p, self.mu = params, mu
+        self.model = tyre or params.tyre.model
+        with quiet_fds():
+            self.c = BulletClient(connection_mode=pybullet.DIRECT)
+        c, ph = self.c, params.physics
+        c.setGravity(0, 0, -ph.gravity)
+        c.setTimeStep(ph.dt)
+        c.setPhysicsEngineParameter(numSolverIterations=50, deterministicOverlappingPairs=1)
+        self.ground = c.createMultiBody(0, c.createCollisionShape(pybullet.GEOM_PLANE))
+        c.changeDynamics(self.ground, -1, lateralFriction=1.0, restitution=0.0)
+        fd, path = tempfile.mkstemp(suffix=".urdf", prefix="tyre-rig-")
+        try:
+            with os.fdopen(fd, "w") as f:
+                f.write(rig_urdf(params))
+            z = params.geometry.wheel_radius + 0.002
+            self.body = c.loadURDF(path, [0, 0, z], useFixedBase=True)
+        finally:
+            os.unlink(path)
+        self.jx, self.jz, self.wheel = 0, 1, 2
+        c.setJointMotorControl2(self.body, self.jz, pybullet.VELOCITY_CONTROL, force=0.0)
+        for j in (0, 1, 2):
+            c.changeDynamics(self.body, j, linearDamping=0, angularDamping=0, jointDamping=0)
+        tyre_dynamics(c, self.body, self.wheel, ph)
+        c.changeDynamics(self.body, self.wheel, lateralFriction=mu, rollingFriction=0.0)
+        self.tyres = SlipTyres(
+            c, self.body, [self.wheel], [self.ground], params.tyre, params.geometry.wheel_radius
+        )
+
+    def __enter__(self) -> TyreRig:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        with quiet_fds():
+            self.c.disconnect()
+
+    def _step(self, v: float, omega: float) -> tuple[float, float]:
+        """One physics step at the set speeds: (carriage x reaction N, contact normal N)."""
+        c = self.c
+        if self.model == "slip":
+            self.tyres.update(lambda x: self.mu)
+        c.setJointMotorControl2(
+            self.body, self.jx, pybullet.VELOCITY_CONTROL, targetVelocity=v, force=HOLD_FORCE
+        )
+        c.setJointMotorControl2(
+            self.body, self.wheel, pybullet.VELOCITY_CONTROL, targetVelocity=omega, force=HOLD_FORCE
+        )
+        c.stepSimulation()
+        fx = c.getJointState(self.body, self.jx)[3]
+        n = sum(cp[9] for cp in c.getContactPoints(self.body, self.ground, self.wheel, -1))
+        return fx, n
+
+    def run(self, slips: tuple[float, ...] = DEFAULT_SLIPS, speed: float = 1.0) -> list[RigRow]:
+        """Each slip in turn (the carriage keeps rolling: no restart between slips)."""
+        if not (math.isfinite(speed) and 0.05 <= speed <= 10.0):
+            raise ConfigError("--speed must be in [0.05, 10] m/s")
+        if any(not (0.0 <= s < 1.0) for s in slips):
+            raise ConfigError("slips must be in [0, 1)")
+        dt, r = self.p.physics.dt, self.p.geometry.wheel_radius
+        rows = []
+        for _ in range(int(SETTLE_S / dt)):  # roll freely up to speed first
+            self._step(speed, speed / r)
+        for s in slips:
+            omega = speed / (r * (1.0 - s))
+            for _ in range(int(SETTLE_S / dt)):
+                self._step(speed, omega)
+            ratios, normals, kappas, mus, forces = [], [], [], [], []
+            for _ in range(int(AVERAGE_S / dt)):
+                fx, n = self._step(speed, omega)
+                self.tyres.measure()
+                forces.append(fx)
+                normals.append(n)
+                ratios.append(abs(fx) / n if n > 0 else math.nan)
+                kappas.append(self.tyres.kappa[0])
+                mus.append(self.mu if self.model == "coulomb" else self.tyres.mu[0])
+            n_mean = float(np.mean(normals))
+            rows.append(
+                RigRow(
+                    slip_set=s,
+                    slip_ratio=float(np.mean(kappas)),
+                    traction_ratio=abs(float(np.mean(forces))) / n_mean,
+                    traction_ratio_std=float(np.nanstd(ratios)),
+                    normal_N=n_mean,
+                    mu_available=float(np.mean(mus)),
+                )
+            )
+        return rows
+
+
+def tyre_curve(
+    params: Params,
+    mu: float,
+    tyre: str | None = None,
+    slips: tuple[float, ...] = DEFAULT_SLIPS,
+    speed: float = 1.0,
+) -> list[RigRow]:
+    with TyreRig(params, mu, tyre) as rig:
+        return rig.run(slips, speed)
