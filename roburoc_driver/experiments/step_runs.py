@@ -71,7 +71,13 @@ def run_crossing(
         shutil.rmtree(d, ignore_errors=True)
     truth = load_truth(d / "emulator.mcap")
     m = crossing_metrics(
-        truth, STEP_X, params.geometry.axle_spacing, safe_stops=len(result.safe_stops), mu=mu
+        truth,
+        STEP_X,
+        params.geometry.axle_spacing,
+        safe_stops=len(result.safe_stops),
+        mu=mu,
+        stops=result.safe_stops,
+        wheel_radius=params.geometry.wheel_radius,
     )
     return {
         "height_m": height,

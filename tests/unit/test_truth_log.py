@@ -32,7 +32,11 @@ def state(t: float) -> TruthState:
         pitch_joints=(0.1, -0.1),
         coupling_torque=3.0,
         roll_joints=(0.0, 0.0),
-        contacts=tuple(Contact(200.0 + i, 10.0) for i in range(6)),
+        contacts=tuple(Contact(200.0 + i, 10.0, 150.0, 8.0, 50.0 + i, 2.0) for i in range(6)),
+        wheel_velocities=tuple(0.1 * k for k in range(18)),
+        slip_ratios=(0.05,) * 6,
+        mu_available=(0.7,) * 6,
+        slip_power=(3.0,) * 6,
     )
 
 
@@ -57,3 +61,27 @@ def test_written_truth_reads_back(tmp_path):
     assert truth.x[-1] == pytest.approx(0.032)
     assert truth.normal.shape == (5, 6) and truth.normal[0, 5] == 205.0
     assert truth.log_time_ns.tolist() == [0, 4_000_000, 8_000_000, 12_000_000, 16_000_000]
+    assert truth.face_normal[0, 5] == 55.0 and truth.ground_normal[0, 5] == 150.0
+    assert truth.wheel_velocities.shape == (5, 6, 3) and truth.wheel_velocities[0, 5, 2] == 0.1 * 17
+    assert truth.mu_available[0, 0] == 0.7 and truth.slip_power[4, 3] == 3.0
+
+
+def test_a_message_without_the_issue_10_fields_reads_with_zeros(tmp_path):
+    """An older writer's message (no wheel velocities, slip, split contacts): another
+    length, so the reader decodes it through the schema."""
+    from roburoc_driver.logs.proto import protobuf_class
+    from roburoc_driver.logs.truth import TOPIC
+
+    cls = protobuf_class(STATE_SCHEMA_NAME, STATE_SCHEMA)
+    msg = cls(t=0.5, x=1.0, wheel_speeds=[2.0] * 6, wheel_torques=[0.0] * 6)
+    msg.pitch_joints.extend([0.0, 0.0])
+    msg.roll_joints.extend([0.0, 0.0])
+    for i in range(6):
+        msg.contacts.add(normal_N=100.0 + i, tangential_N=5.0)
+    path = tmp_path / "emulator.mcap"
+    log = TruthLog(path)
+    log.log.write_bytes(TOPIC, msg.SerializeToString(), 0)
+    log.close()
+    truth = load_truth(path)
+    assert truth.x.tolist() == [1.0] and truth.normal[0, 5] == 105.0
+    assert truth.face_normal[0].tolist() == [0.0] * 6 and truth.slip_power.shape == (1, 6)
