@@ -12,27 +12,40 @@ from roburoc_driver.control.registry import controller_names
 
 
 def plot_traction(run_dir: FsPath, mu: float, title: str, out: FsPath) -> None:
-    """|f_T/f_N| of every wheel over time from the truth (loaded samples), mu as a line."""
+    """|f_T/f_N| of every wheel over time from the truth (loaded samples), mu as a line; below
+    it the demanded traction ratio |tau|/(r N), which the friction limit does not cap."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import numpy as np
 
     from roburoc_driver.experiments.crossing import traction_ratios
     from roburoc_driver.experiments.truth import load_truth
+    from roburoc_driver.model.params import load_params
     from roburoc_driver.vocabulary import WHEELS
 
     truth = load_truth(run_dir / "emulator.mcap")
     ratios = traction_ratios(truth)
-    fig, ax = plt.subplots(figsize=(10, 4.5))
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
+    r = load_params().geometry.wheel_radius
+    loaded = truth.normal > 20.0
+    demanded = np.where(
+        loaded, np.abs(truth.wheel_torques) / (r * np.maximum(truth.normal, 1e-9)), np.nan
+    )
     for i, name in enumerate(WHEELS):
         ax.plot(truth.t, ratios[:, i], lw=0.8, label=name)
-    ax.axhline(mu, color="k", ls="--", lw=1.2, label=f"mu = {mu:g}")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("|f_T / f_N| (ground truth, f_N > 20 N)")
-    ax.set_ylim(0, max(1.5 * mu, 0.1))
+        ax2.plot(truth.t, demanded[:, i], lw=0.8, label=name)
+    for a in (ax, ax2):
+        a.axhline(mu, color="k", ls="--", lw=1.2, label=f"mu = {mu:g}")
+        a.set_ylim(0, max(1.5 * mu, 0.1))
+        a.legend(ncol=7, fontsize=8, loc="upper left")
+    if truth.mu_available is not None:
+        ax.plot(truth.t, truth.mu_available.min(axis=1), "k:", lw=1, label="lowest mu in force")
+    ax.set_ylabel("physics |f_T / f_N| (f_N > 20 N)")
+    ax2.set_ylabel("demanded |tau| / (r N)")
+    ax2.set_xlabel("t (s)")
     ax.set_title(title)
-    ax.legend(ncol=7, fontsize=8, loc="upper left")
     fig.tight_layout()
     fig.savefig(out, dpi=120)
     plt.close(fig)
@@ -62,8 +75,9 @@ def step(
     out: str | None,
 ) -> None:
     """One lockstep crossing of step:height=H,x=2,mu=M on line:length=5: crossed (the rear
-    wheel got past the edge by ground truth, no safe stop) and the largest |f_T/f_N| of each
-    wheel while loaded, plus a PNG of the traction ratios over time."""
+    wheel got past the edge by ground truth, no safe stop), limiting_event, the largest
+    |f_T/f_N| of each wheel while loaded and the tyre metrics (demanded traction ratio, slip,
+    slip energy; docs/tyre.md), plus a PNG of the traction ratios over time."""
     from roburoc_driver.errors import ConfigError
 
     if not (math.isfinite(height) and 0.0 <= height <= 1.0):
@@ -85,6 +99,14 @@ def step(
     peaks = " ".join("  -  " if v is None else f"{v:5.2f}" for v in row["max_traction_coefficient"])
     click.echo(f"{title}: crossed {row['crossed']} (max x {row['max_x_m']:.2f} m)")
     click.echo(f"max |f_T/f_N| FL FR ML MR RL RR: {peaks}")
+    if "demanded_traction_ratio" in row:
+        dem = " ".join(
+            "  -  " if v["p99"] is None else f"{v['p99']:5.2f}"
+            for v in row["demanded_traction_ratio"].values()
+        )
+        click.echo(f"p99 |tau|/(r N)  FL FR ML MR RL RR: {dem}")
+    if row.get("limiting_event"):
+        click.echo(f"limiting event: {row['limiting_event']}")
     if row["safe_stop_reasons"]:
         click.echo("safe stops: " + "; ".join(row["safe_stop_reasons"]))
     click.echo(f"run and step.png in {d}")

@@ -48,19 +48,30 @@ def _by_tyre(rows: list[dict]) -> dict[str, list[dict]]:
     show_default=True,
     help="Tyre model(s) on the rig.",
 )
+@click.option(
+    "--skid",
+    is_flag=True,
+    help="Also measure the skid factor (robot turns at 0.5, 1, 2 m/s, 0.4 m/s wheel difference).",
+)
 @params_option
-@click.option("--json", "as_json", is_flag=True, help="A JSON list of rows.")
+@click.option("--json", "as_json", is_flag=True, help="One JSON object.")
 @click.option("--out", metavar="DIR", default=None, help="tyre.png here (default runs/tyre-<ts>).")
 @handle_errors
 def tyre(
-    mu: float, speed: float, tyres: str, params_file: str | None, as_json: bool, out: str | None
+    mu: float,
+    speed: float,
+    tyres: str,
+    skid: bool,
+    params_file: str | None,
+    as_json: bool,
+    out: str | None,
 ) -> None:
     """One wheel of the parameter file on a carriage held at --speed in the emulator's
     physics, driven at set slip ratios; the traction ratio is the carriage's reaction force
     over the contact's normal force (read from the physics, not the formula).  Rows
     {tyre, slip_set, slip_ratio, traction_ratio, ...} and tyre.png."""
     from roburoc_driver.experiments.simrun import make_run_dir
-    from roburoc_driver.experiments.tyre_rig import TyreRig
+    from roburoc_driver.experiments.tyre_rig import SKID_SPEEDS, TyreRig, skid_factor
     from roburoc_driver.model.params import load_params
 
     params = load_params(params_file)
@@ -77,13 +88,19 @@ def tyre(
         f"slip at peak {t.slip_at_peak:g}, falloff {t.falloff_slip:g}"
     )
     plot_curve(rows, mu, title, png)
+    skids = [skid_factor(params, m, v) for m in models for v in SKID_SPEEDS] if skid else []
     if as_json:
-        print_json({"mu": mu, "speed": speed, "rows": rows, "png": str(png)})
+        print_json({"mu": mu, "speed": speed, "rows": rows, "skid": skids, "png": str(png)})
         return
     click.echo(f"{'tyre':<8} {'slip set':>8} {'slip':>7} {'F_x/N':>7} {'mu_avail':>8}")
     for r in rows:
         click.echo(
             f"{r['tyre']:<8} {r['slip_set']:>8.3f} {r['slip_ratio']:>7.3f} "
             f"{r['traction_ratio']:>7.3f} {r['mu_available']:>8.3f}"
+        )
+    for k in skids:
+        click.echo(
+            f"skid factor, tyre={k['tyre']}, {k['speed']:g} m/s, dv {k['difference']:g} m/s: "
+            f"{k['skid_factor']:.2f} (yaw rate {k['yaw_rate']:.3f} rad/s)"
         )
     click.echo(f"tyre.png in {d}")

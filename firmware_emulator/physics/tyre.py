@@ -1,4 +1,5 @@
-"""Slip-dependent tyre-ground friction: each wheel's Coulomb limit follows its slip.
+"""Slip-dependent tyre-ground friction: each wheel's Coulomb limit follows its slip
+(docs/tyre.md).
 
 pybullet's contact friction is Coulomb (one coefficient per pair of bodies, the product of
 both bodies' ``lateralFriction``; the ground's is 1).  Two ways to give it a slip curve: turn

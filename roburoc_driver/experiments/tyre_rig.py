@@ -191,3 +191,53 @@ def tyre_curve(
 ) -> list[RigRow]:
     with TyreRig(params, mu, tyre) as rig:
         return rig.run(slips, speed)
+
+
+# --- the skid factor the kinematic controller and the odometry take ---------------------------
+SKID_SPEEDS = (0.5, 1.0, 2.0)  # m/s, forward speed of the turn
+SKID_DIFFERENCE = 0.4  # m/s, right minus left wheel surface speed
+SKID_RUN_S, SKID_AVERAGE_S = 4.0, 2.0
+
+
+def skid_factor(
+    params: Params, tyre: str, speed: float, difference: float = SKID_DIFFERENCE
+) -> dict[str, float]:
+    """A skid-steer turn of the whole robot in the emulator's World on flat ground (mu of the
+    parameters, ``tyre`` model): left wheels at (v - dv/2)/r, right at (v + dv/2)/r, held
+    by a PI velocity loop with the drive's gains each physics step (as CSV mode does).
+    skid factor = dv / (track * yaw rate), yaw rate averaged over the last 2 s: the
+    ``[kinematic] skid_factor`` the kinematic controller and the odometry use."""
+    from firmware_emulator.physics.ports import WheelActuation
+    from firmware_emulator.physics.world import World
+    from roburoc_driver.model.terrain import parse_scene
+
+    g, d = params.geometry, params.drive
+    scene = parse_scene(f"flat:tyre={tyre}", params.physics.ground_mu)
+    world = World(params, scene)
+    try:
+        world.settle()
+        targets = [
+            (speed + (difference if i % 2 else -difference) / 2) / g.wheel_radius for i in range(6)
+        ]  # FL FR ML MR RL RR: odd indices are right wheels
+        integ = [0.0] * 6
+        yaw, n_run = [], int(SKID_RUN_S / world.dt)
+        for k in range(n_run):
+            for i in range(6):
+                e = targets[i] - world.wheel_speed(i)
+                integ[i] += e * world.dt
+                tq = d.velocity_kp * e + d.velocity_ki * integ[i]
+                tq = max(-d.peak_torque, min(d.peak_torque, tq))
+                world.actuate_wheel(i, WheelActuation(tq, False))
+            world.step()
+            if k * world.dt >= SKID_RUN_S - SKID_AVERAGE_S:
+                yaw.append(world.imu(None, world.dt)[0])
+        rate = float(np.mean(yaw))
+        return {
+            "tyre": tyre,
+            "speed": speed,
+            "difference": difference,
+            "yaw_rate": rate,
+            "skid_factor": difference / (g.track * rate) if rate else math.inf,
+        }
+    finally:
+        world.close()

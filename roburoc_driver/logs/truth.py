@@ -5,7 +5,7 @@ steps) and ``/truth/events`` (:class:`EmulatorEvent`).  Log time: simulated time
 lockstep, wall time in realtime.  docs/topics.md documents the fields.
 
 ``roburoc.TruthState`` is protobuf written with every field present, so each message has
-the same 1,051 bytes and a chunk's messages are read by numpy in one call
+the same 853 bytes and a chunk's messages are read by numpy in one call
 (:data:`STATE_DTYPE`); any protobuf reader decodes it with the schema in the file.  The
 true pose also goes out in the Foxglove SDK's schemas (``/truth/pose``, ``/truth/tf``:
 frame ``world`` -> ``truth``) so Foxglove shows it beside the driver's estimate.
