@@ -37,8 +37,6 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-import numpy as np
-
 from roburoc_driver.model.params import Physics, Tyre
 
 FACE_NZ = math.cos(math.radians(45.0))  # a contact whose normal is steeper is a face
@@ -68,24 +66,30 @@ def tyre_dynamics(client, body: int, link: int, ph: Physics) -> None:
     )
 
 
+Vec = Sequence[float]
+
+
+def _cross(a: Vec, b: Vec) -> tuple[float, float, float]:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _dot(a: Vec, b: Vec) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
 def slip(
-    v_centre: np.ndarray,
-    omega: np.ndarray,
-    axle: np.ndarray,
-    normal: np.ndarray,
-    radius: float,
-    v_eps: float,
+    v_centre: Vec, omega: Vec, axle: Vec, normal: Vec, radius: float, v_eps: float
 ) -> tuple[float, float]:
-    """(kappa, lateral) of a wheel: see the module docstring."""
-    t = np.cross(axle, normal)
-    nt = float(np.linalg.norm(t))
+    """(kappa, lateral) of a wheel: see the module docstring.  Plain floats: this runs six
+    times a physics step, where numpy's per-call cost on 3-vectors would dominate."""
+    t = _cross(axle, normal)
+    nt = math.sqrt(_dot(t, t))
     if nt < 1e-9:  # axle along the normal: no rolling direction
         return 0.0, 0.0
-    t = t / nt
-    v_t = float(v_centre @ t)
-    wr = float(omega @ axle) * radius
+    v_t = _dot(v_centre, t) / nt
+    wr = _dot(omega, axle) * radius
     den = max(abs(v_t), abs(wr), v_eps)
-    return (wr - v_t) / den, float(v_centre @ axle) / den
+    return (wr - v_t) / den, _dot(v_centre, axle) / den
 
 
 def wheel_contacts(
@@ -97,25 +101,29 @@ def wheel_contacts(
     grounds = set(ground_ids)
     if states is None:
         states = client.getLinkStates(robot, list(wheel_links), computeLinkVelocity=1)
-    acc = [[0.0, np.zeros(3), 0.0, np.zeros(3), 0.0, -1.0, (0.0, 0.0, 1.0)] for _ in index]
+    zero = (0.0, 0.0, 0.0)
+    acc = [[0.0, zero, 0.0, zero, 0.0, -1.0, (0.0, 0.0, 1.0)] for _ in index]
     for cp in client.getContactPoints(bodyA=robot):
         i = index.get(cp[3])
         if i is None or cp[2] not in grounds:
             continue
-        n = np.array(cp[7])  # on the ground, towards the wheel
-        f_t = cp[10] * np.array(cp[11]) + cp[12] * np.array(cp[13])
+        n = cp[7]  # on the ground, towards the wheel
+        d1, d2 = cp[11], cp[13]
+        f_t = tuple(cp[10] * d1[k] + cp[12] * d2[k] for k in range(3))
         st = states[i]
-        v = np.array(st[6]) + np.cross(np.array(st[7]), np.array(cp[5]) - np.array(st[0]))
+        arm = tuple(cp[5][k] - st[0][k] for k in range(3))
+        w_arm = _cross(st[7], arm)
+        v = tuple(st[6][k] + w_arm[k] for k in range(3))
         a = acc[i]
         k = 0 if n[2] >= FACE_NZ else 2
         a[k] += cp[9]
-        a[k + 1] = a[k + 1] + f_t
-        a[4] += abs(float(f_t @ v))
+        a[k + 1] = tuple(a[k + 1][m] + f_t[m] for m in range(3))
+        a[4] += abs(_dot(f_t, v))
         if cp[9] > a[5]:
-            a[5], a[6] = cp[9], tuple(float(x) for x in n)
+            a[5], a[6] = cp[9], tuple(n)
     return [
         WheelContact(
-            a[0], float(np.linalg.norm(a[1])), a[2], float(np.linalg.norm(a[3])), a[6], a[4]
+            a[0], math.sqrt(_dot(a[1], a[1])), a[2], math.sqrt(_dot(a[3], a[3])), a[6], a[4]
         )
         for a in acc
     ]
@@ -150,14 +158,10 @@ class SlipTyres:
         if contacts is None:
             contacts = wheel_contacts(c, self.robot, self.links, self.ground_ids, states)
         for i, (st, wc) in enumerate(zip(states, contacts, strict=True)):
-            rot = np.array(c.getMatrixFromQuaternion(st[5])).reshape(3, 3)
+            m = c.getMatrixFromQuaternion(st[5])  # row-major 3x3
+            axle = (m[1], m[4], m[7])  # the wheel link's y column: its axle
             k, lat = slip(
-                np.array(st[6]),
-                np.array(st[7]),
-                rot[:, 1],  # the wheel link's y: its axle
-                np.array(wc.normal_dir),
-                self.radius,
-                self.tyre.slip_velocity_eps,
+                st[6], st[7], axle, wc.normal_dir, self.radius, self.tyre.slip_velocity_eps
             )
             self.kappa[i], self.lateral[i], self.x[i] = k, lat, st[0][0]
         return contacts
