@@ -29,7 +29,9 @@ class Slot:
     lateness_ms: float
 
 
-class RealtimePacer:
+class _Clocked:
+    """What both pacers keep: the period, the start time, the deadlines skipped."""
+
     def __init__(self, period_s: float) -> None:
         self.T = period_s
         self.t0 = 0.0
@@ -39,6 +41,8 @@ class RealtimePacer:
         self.t0 = time.monotonic()
         return self.t0
 
+
+class RealtimePacer(_Clocked):
     def wait(self, n: int) -> Slot:
         deadline = self.t0 + n * self.T
         delay = deadline - time.monotonic()
@@ -60,16 +64,7 @@ class RealtimePacer:
         return end > self.t0 + (slot.n + 1) * self.T
 
 
-class LockstepPacer:
-    def __init__(self, period_s: float) -> None:
-        self.T = period_s
-        self.t0 = 0.0
-        self.skipped = 0
-
-    def start(self) -> float:
-        self.t0 = time.monotonic()
-        return self.t0
-
+class LockstepPacer(_Clocked):
     def wait(self, n: int) -> Slot:
         return Slot(n, self.t0 + n * self.T, time.monotonic(), 0.0)
 
