@@ -33,19 +33,22 @@ async def _viewer(port: int, mode: str, stop: threading.Event, got: list[int]) -
             await asyncio.sleep(0.05)
     else:
         return
-    async with ws:
-        client = LiveClient(ws)
-        await client.advertised({"/driver/pose", "/can/frames"})
-        await client.subscribe(sorted(client.channels))
-        while not stop.is_set():
-            if mode == "reading":
-                try:
-                    await asyncio.wait_for(ws.recv(), 0.2)
-                    got[0] += 1
-                except TimeoutError:
-                    pass
-            else:  # stalled: never reads again; the socket's buffers fill up
-                await asyncio.sleep(0.1)
+    try:
+        async with ws:
+            client = LiveClient(ws)
+            await client.advertised({"/driver/pose", "/can/frames"})
+            await client.subscribe(sorted(client.channels))
+            while not stop.is_set():
+                if mode == "reading":
+                    try:
+                        await asyncio.wait_for(ws.recv(), 0.2)
+                        got[0] += 1
+                    except TimeoutError:
+                        pass
+                else:  # stalled: never reads again; the socket's buffers fill up
+                    await asyncio.sleep(0.1)
+    except (websockets.exceptions.ConnectionClosed, OSError):
+        return  # the run ended and its server closed: the viewer's job is done
 
 
 def _watch(port: int, mode: str, stop: threading.Event, got: list[int]) -> None:
