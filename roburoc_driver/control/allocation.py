@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from roburoc_driver.errors import ConfigError
 from roburoc_driver.model.kinetostatics import (
     PlanarGeometry,
     Step,
@@ -34,6 +35,11 @@ def static_loads(params: Params) -> np.ndarray:
     cfg = settle(geom, flat, 0.0, geom.r)
     G, g = equilibrium(geom, cfg, contacts_on_profile(geom, flat, cfg))
     sol = optimal_contact_forces(G, g, params.physics.ground_mu, default_weight(geom))
+    if not sol.ok:  # a parameter file whose robot cannot stand on flat ground
+        raise ConfigError(
+            f"{params.source}: no load distribution on flat ground ({sol.status}); "
+            "check [geometry] and physics.ground_mu"
+        )
     per_module = sol.f.reshape(3, 2)[:, 1] / 2  # front, middle, rear; two wheels each
     return np.repeat(per_module, 2)  # FL FR ML MR RL RR
 
