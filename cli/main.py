@@ -8,6 +8,7 @@ from cli.analyze import analyze
 from cli.bench import bench
 from cli.bench_live import bench_live
 from cli.bench_log import bench_log
+from cli.bench_soak import bench_soak
 from cli.drive import drive
 from cli.emulate import emulate
 from cli.log import log
@@ -33,6 +34,7 @@ cli.add_command(analyze)
 cli.add_command(log)
 bench.add_command(bench_log)
 bench.add_command(bench_live)
+bench.add_command(bench_soak)
 
 
 def main() -> None:

@@ -13,6 +13,8 @@ from roburoc_driver.errors import RoburocError
 from roburoc_driver.logs.live import LiveServer
 from roburoc_driver.model.params import load_params
 from roburoc_driver.model.terrain import parse_scene
+from roburoc_driver.protocol.clock import Clock
+from roburoc_driver.realtime import enter_realtime
 
 
 def serve(
@@ -43,6 +45,12 @@ def serve(
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    # A realtime emulator stands for hardware: FIFO one below the driver, before its
+    # threads start (they inherit it); never in lockstep, which runs flat out.
+    prio = params.loop.realtime_priority - 1 if Clock(clock) is Clock.REALTIME else 0
+    rt = enter_realtime(max(prio, 0), manage_gc=False)
+    if prio > 0:
+        say(rt.message())
     try:
         em.start()
         say(
@@ -55,5 +63,6 @@ def serve(
         em.stop()
         if live is not None:
             live.close()
+        rt.leave()
     if em.error is not None:
         raise RoburocError(f"emulator failed: {em.error}")

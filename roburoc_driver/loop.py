@@ -36,6 +36,7 @@ from roburoc_driver.protocol.cia402 import State402
 from roburoc_driver.protocol.clock import CLOCKS, Clock
 from roburoc_driver.protocol.nodes import DRIVE_IDS
 from roburoc_driver.protocol.schedule import SyncSchedule, sync_counter
+from roburoc_driver.realtime import Realtime, enter_realtime
 from roburoc_driver.vocabulary import DriveMode, Estimate
 
 
@@ -148,6 +149,7 @@ class Loop:
         self._emcy: list[tuple[int, int]] = []
         master.emcy_callbacks.append(lambda node, code, reg: self._emcy.append((node, code)))
         self.schedule = SyncSchedule.build(cfg.rate_hz, params.sensors.own_rates())
+        self.rt = Realtime()  # run_driver sets what the OS granted
 
     def _send_command(self, snap: Snapshot, out: Output) -> None:
         with self.master.batch():
@@ -234,6 +236,7 @@ class Loop:
                     "missing": sorted(missing),
                 }
                 self.log.tick(tick.t, tick.snap, out.est, out.ref, out.cmd, timing)
+            self.rt.after_tick(k)
             k += 1
             n += 1
             r.ticks = k
@@ -284,9 +287,18 @@ def run_driver(
     cfg.validate(params)
     # The bus thread must get the GIL quickly when a TPDO arrives (default switch: 5 ms).
     sys.setswitchinterval(0.0005)
-    log = _driver_log(params, cfg, log_path, live) if log_path else None
-    can_bus = open_bus(bus)
-    master = Master(can_bus, params)
+    # Before any thread starts: the bus and log threads inherit the policy.
+    realtime = Clock(cfg.clock) is Clock.REALTIME
+    rt = enter_realtime(params.loop.realtime_priority if realtime else 0)
+    if realtime:
+        progress(rt.message())
+    try:
+        log = _driver_log(params, cfg, log_path, live) if log_path else None
+        can_bus = open_bus(bus)
+        master = Master(can_bus, params)
+    except BaseException:
+        rt.leave()
+        raise
     devices = Devices()
     for cob in devices.tpdo_cob_ids:
         master.network.subscribe(
@@ -296,6 +308,7 @@ def run_driver(
         master.tap.sinks.append(log.frame)
     try:
         loop = Loop(params, master, devices, cfg, log, progress)
+        loop.rt = rt
         progress(f"bus {bus} ({bus.source}); booting the CANopen network")
         if Clock(cfg.clock) is Clock.LOCKSTEP:
             master.for_lockstep()
@@ -309,3 +322,4 @@ def run_driver(
         master.close()
         if log:
             log.close()
+        rt.leave()

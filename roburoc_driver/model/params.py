@@ -123,6 +123,7 @@ class Bus:
 class Loop:
     rate_hz: float
     max_rate_hz: float
+    realtime_priority: int  # SCHED_FIFO priority of a realtime run's driver; 0: off
 
 
 @dataclass(frozen=True)

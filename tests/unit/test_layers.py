@@ -23,6 +23,7 @@ RANK = {
     "roburoc_driver.protocol": 1,
     "roburoc_driver.bus": 1,
     "roburoc_driver.logs": 1,
+    "roburoc_driver.realtime": 1,
     "roburoc_driver.vocabulary": 2,
     "roburoc_driver.model": 3,
     "roburoc_driver.solvers": 4,
@@ -47,6 +48,7 @@ EMULATOR_MAY_IMPORT = (
     "roburoc_driver.spec",
     "roburoc_driver.protocol",
     "roburoc_driver.bus",
+    "roburoc_driver.realtime",  # SCHED_FIFO for a realtime emulator
     "roburoc_driver.logs.mcap_log",
     "roburoc_driver.logs.schemas",
     "roburoc_driver.logs.truth",

@@ -1,0 +1,185 @@
+"""Soak: one long realtime run against a fresh emulator process (``bench soak``).
+
+Per minute of loop time: ticks, missed (skipped) deadlines, overruns, lateness percentiles
+(from the driver log's ``/driver/timing``), resident memory of the driver and of the
+emulator, and the size of both logs (sampled by a thread every few seconds: reading
+``/proc`` and two ``stat`` calls, never on the tick's path).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path as FsPath
+
+import numpy as np
+
+from roburoc_driver.experiments.simrun import SimSetup, choose_bus, simulate
+from roburoc_driver.logs.inspect import McapScan, iter_messages
+from roburoc_driver.loop import RunConfig
+from roburoc_driver.model.params import Params
+from roburoc_driver.planning.paths import parse_path
+
+SAMPLE_S = 5.0
+WARMUP_MIN = 2  # memory growth is counted from the end of this minute
+
+
+def rss_mb(pid: int | str = "self") -> float | None:
+    """Resident set size of a process, MB (None when it is gone)."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        return None
+    return None
+
+
+def _children() -> list[int]:
+    """Direct children of this process (the emulator), from each process's stat line."""
+    me, out = os.getpid(), []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = FsPath(f"/proc/{entry}/stat").read_text()
+        except OSError:
+            continue
+        if int(stat.rpartition(")")[2].split()[1]) == me:
+            out.append(int(entry))
+    return out
+
+
+class Sampler(threading.Thread):
+    """Every ``SAMPLE_S``: (wall s, driver RSS, emulator RSS, driver log B, emulator log B)."""
+
+    def __init__(self, run_dir: FsPath) -> None:
+        super().__init__(name="soak-sampler", daemon=True)
+        self.dir = run_dir
+        self.rows: list[tuple[float, float, float, int, int]] = []
+        self.stop = threading.Event()
+        self.t0 = time.monotonic()
+
+    def _size(self, name: str) -> int:
+        try:
+            return (self.dir / name).stat().st_size
+        except OSError:
+            return 0
+
+    def sample(self) -> None:
+        kids = [rss_mb(p) for p in _children()]
+        emu = max((k for k in kids if k is not None), default=0.0)
+        self.rows.append(
+            (
+                time.monotonic() - self.t0,
+                rss_mb() or 0.0,
+                emu,
+                self._size("driver.mcap"),
+                self._size("emulator.mcap"),
+            )
+        )
+
+    def run(self) -> None:
+        while not self.stop.wait(SAMPLE_S):
+            self.sample()
+
+
+def _timing_by_minute(driver_log: FsPath, period: float) -> dict[int, dict]:
+    """Per minute of loop time: ticks, lateness p50/p99/max, overruns, skipped deadlines."""
+    t, late, over = [], [], []
+    for _, _, m in iter_messages(McapScan(driver_log), {"/driver/timing"}):
+        t.append(m["t"])
+        late.append(m["lateness_ms"])
+        over.append(bool(m["overrun"]))
+    ta, la, oa = np.array(t), np.array(late), np.array(over)
+    # a slot gap > 1 between consecutive logged ticks: deadlines skipped
+    gaps = np.concatenate([[0], np.maximum(0, np.round(np.diff(ta) / period) - 1)]) if len(ta) else ta
+    out: dict[int, dict] = {}
+    minute = (ta // 60).astype(int) if len(ta) else ta.astype(int)
+    for m in np.unique(minute):
+        sel = minute == m
+        lat = la[sel]
+        out[int(m)] = {
+            "ticks": int(sel.sum()),
+            "lateness_p50_ms": float(np.percentile(lat, 50)),
+            "lateness_p99_ms": float(np.percentile(lat, 99)),
+            "lateness_max_ms": float(lat.max()),
+            "overruns": int(oa[sel].sum()),
+            "skipped": int(gaps[sel].sum()),
+        }
+    return out
+
+
+def _memory_by_minute(rows: list[tuple[float, float, float, int, int]]) -> dict[int, dict]:
+    """The last sample of each wall-clock minute while the emulator ran."""
+    out: dict[int, dict] = {}
+    for t, drv, emu, dlog, elog in (r for r in rows if r[2] > 0):
+        out[int(t // 60)] = {
+            "driver_rss_mb": drv,
+            "emulator_rss_mb": emu,
+            "driver_log_mb": dlog / 1e6,
+            "emulator_log_mb": elog / 1e6,
+        }
+    return out
+
+
+def run_soak(
+    params: Params,
+    params_file: str | None,
+    minutes: float,
+    base: FsPath,
+    bus: str | None,
+    rate_hz: float = 100.0,
+    say: Callable[[str], None] = lambda m: None,
+) -> dict:
+    """One realtime run of ``minutes`` at ``rate_hz`` on a long straight path, slow enough
+    that it does not end early; the figures per minute and overall."""
+    seconds = minutes * 60
+    speed = 0.3
+    path = parse_path(f"line:length={speed * seconds + 50:.0f}")
+    cfg = RunConfig(path, "kinematic", speed, seconds, rate_hz, "realtime")
+    setup = SimSetup(params, params_file, "flat", cfg, choose_bus(bus), base)
+    sampler = Sampler(base)
+    sampler.start()
+    say(f"soak: realtime at {rate_hz:g} Hz for {minutes:g} min, logs in {base} ...")
+    try:
+        _, summary = simulate(setup, progress=lambda m: None)
+    finally:
+        sampler.stop.set()
+        sampler.join()
+    timing = _timing_by_minute(base / "driver.mcap", 1.0 / rate_hz)
+    memory = _memory_by_minute(sampler.rows)
+    per_minute = [{"minute": m, **timing[m], **memory.get(m, {})} for m in sorted(timing)]
+    return {
+        "minutes": minutes,
+        "rate_hz": rate_hz,
+        "per_minute": per_minute,
+        "total": _totals(summary, per_minute, sampler.rows),
+    }
+
+
+def _totals(summary: dict, per_minute: list[dict], rows: list) -> dict:
+    rows = [r for r in rows if r[2] > 0]  # while the emulator ran
+    warm = [r for r in rows if r[0] >= WARMUP_MIN * 60]
+    growth = lambda i: (warm[-1][i] - warm[0][i]) if len(warm) >= 2 else None  # noqa: E731
+    return {
+        "ticks": summary["ticks"],
+        "skipped_deadlines": summary["skipped_deadlines"],
+        "overruns": summary["overruns"],
+        "missing_tpdo_ticks": summary["missing_tpdo_ticks"],
+        "safe_stops": summary["safe_stop_reasons"],
+        "lateness_p50_ms": summary["lateness_p50_ms"],
+        "lateness_p99_ms": summary["lateness_p99_ms"],
+        "lateness_max_ms": summary["lateness_max_ms"],
+        "driver_rss_growth_mb_after_warmup": growth(1),
+        "emulator_rss_growth_mb_after_warmup": growth(2),
+        "warmup_min": WARMUP_MIN,
+        "driver_log_mb": rows[-1][3] / 1e6 if rows else 0.0,
+        "emulator_log_mb": rows[-1][4] / 1e6 if rows else 0.0,
+        "log_mb_per_min": (rows[-1][3] + rows[-1][4]) / 1e6 / max(len(per_minute), 1)
+        if rows
+        else 0.0,
+    }

@@ -1,0 +1,91 @@
+"""Real-time priority for a paced process: SCHED_FIFO, memory locked, the garbage collector
+kept out of the tick.
+
+Linux applies ``sched_setscheduler(0, ...)`` to the calling thread and every thread it
+starts afterwards inherits it, so :func:`enter_realtime` runs before the bus and log
+threads exist.  Each step that the OS refuses (no CAP_SYS_NICE, RLIMIT_RTPRIO 0, no
+mlockall permission) is reported in one line and the process goes on at normal priority.
+Only realtime-clock runs ask for it: a lockstep pair runs flat out and must never hold the
+CPU at FIFO priority.  The kernel's RT throttling (``sched_rt_runtime_us``) still leaves
+other processes 5 % of each CPU should a FIFO thread ever spin.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import gc
+import os
+from dataclasses import dataclass, field
+
+MCL_CURRENT, MCL_FUTURE = 1, 2
+GC_YOUNG_EVERY = 10  # ticks between generation-1 collections, in the tick's slack
+GC_FULL_EVERY = 3000  # ticks between full collections (30 s at 100 Hz)
+
+
+@dataclass
+class Realtime:
+    """What was granted; :meth:`after_tick` runs the collector in the slack after a tick."""
+
+    priority: int = 0  # SCHED_FIFO priority granted, 0: none
+    locked: bool = False
+    gc_managed: bool = False
+    refused: list[str] = field(default_factory=list)
+
+    def message(self) -> str:
+        if self.priority == 0 and not self.locked and not self.gc_managed:
+            return "real-time priority off"
+        got = [f"SCHED_FIFO {self.priority}" if self.priority else "normal priority"]
+        got.append("memory locked" if self.locked else "memory not locked")
+        if self.gc_managed:
+            got.append("GC between ticks")
+        text = "real-time: " + ", ".join(got)
+        return text + (f" (refused: {'; '.join(self.refused)})" if self.refused else "")
+
+    def after_tick(self, k: int) -> None:
+        if not self.gc_managed:
+            return
+        if k % GC_FULL_EVERY == 0:
+            gc.collect()
+        elif k % GC_YOUNG_EVERY == 0:
+            gc.collect(1)
+
+    def leave(self) -> None:
+        """Back to normal scheduling and automatic GC (the process goes on, e.g. a bench)."""
+        if self.priority:
+            try:
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+            except OSError:
+                pass
+            self.priority = 0
+        if self.gc_managed:
+            gc.unfreeze()
+            gc.enable()
+            self.gc_managed = False
+
+
+def enter_realtime(priority: int, *, lock_memory: bool = True, manage_gc: bool = True) -> Realtime:
+    """SCHED_FIFO at ``priority`` (1-99; 0: leave everything as it is) for this thread and the
+    threads it starts, mlockall, and automatic GC off (the loop collects between ticks)."""
+    rt = Realtime()
+    if priority <= 0:
+        return rt
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        rt.priority = priority
+    except (OSError, AttributeError) as exc:
+        rt.refused.append(f"SCHED_FIFO: {getattr(exc, 'strerror', None) or exc}")
+    if lock_memory:
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
+                rt.locked = True
+            else:
+                rt.refused.append(f"mlockall: {os.strerror(ctypes.get_errno())}")
+        except (OSError, AttributeError) as exc:
+            rt.refused.append(f"mlockall: {exc}")
+    if manage_gc:
+        gc.collect()
+        gc.freeze()  # what exists now is never scanned again
+        gc.disable()
+        rt.gc_managed = True
+    return rt
