@@ -81,6 +81,7 @@ class RunResult:
     wall_s: float = 0.0
     sim_s: float = 0.0
     completed: bool = False
+    bus_lost: str | None = None  # the link's failure, when the bus went away
     final_estimate: Estimate | None = None
 
     def summary(self) -> dict:
@@ -100,6 +101,7 @@ class RunResult:
             "safe_stops": len(self.safe_stops),
             "safe_stop_reasons": [s["text"] for s in self.safe_stops],
             "completed": self.completed,
+            "bus_lost": self.bus_lost,
             "loop_s": self.sim_s,
             "wall_s": self.wall_s,
             "real_time_factor": self.sim_s / self.wall_s if self.wall_s > 0 else 0.0,
@@ -251,6 +253,7 @@ class Loop:
         r.bad_frames = self.devices.decode_errors
         r.ignored_frames = self.master.check.report()
         r.emcy_counts = self.master.emcy_report()
+        r.bus_lost = self.master.network.lost
         return r
 
 

@@ -51,6 +51,12 @@ class FrameTap(can.Listener):
         self.sinks: list[Callable[[str, int, bytes, float], None]] = []
         self._by_dlc = [0] * 9  # frames seen per data length: constant memory on long runs
         self._lock = threading.Lock()
+        self.on_link_error: Callable[[BaseException], None] | None = None
+
+    def on_error(self, exc: Exception) -> None:
+        """The notifier's receive failed (the other end went away): handled, no traceback."""
+        if self.on_link_error is not None:
+            self.on_link_error(exc)
 
     def on_message_received(self, msg: can.Message) -> None:
         self._record("rx", msg.arbitration_id, bytes(msg.data), msg.timestamp or time.time())
@@ -149,10 +155,25 @@ class _TappedNetwork(canopen.Network):
         super().__init__(bus)
         self.tap = tap
 
+        self.lost: str | None = None  # why the bus went away (emulator killed, link down)
+
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
         data = bytes(data)
         self.tap.on_tx(can_id, data)
-        super().send_message(can_id, data, remote)
+        if self.lost is not None:
+            return  # a lost bus: the nodes fall silent and supervision stops the run
+        try:
+            super().send_message(can_id, data, remote)
+        except (OSError, can.CanError) as exc:
+            self.bus_lost(exc)
+
+    def bus_lost(self, exc: BaseException) -> None:
+        """First failure of the link, either direction: recorded, never raised into the
+        loop (the heartbeat supervision names the nodes gone silent and stops safely)."""
+        if self.lost is None:
+            self.lost = f"{type(exc).__name__}: {exc}"
+        if self.notifier is not None:
+            self.notifier._stopped = True  # a dead link would make recv fail in a spin
 
 
 @dataclass
@@ -190,6 +211,7 @@ class Master:
             self.network.subscribe(COB_HEARTBEAT + spec.node_id, self._on_heartbeat)
             self.network.subscribe(COB_EMCY + spec.node_id, self._on_emcy)
         self.network.notifier = can.Notifier(bus, self.network.listeners, 0.5)
+        self.tap.on_link_error = self.network.bus_lost
         self._next_heartbeat = 0.0
         self._latch = False  # set when every node reported OPERATIONAL after the start
         self.tolerance = 1.0  # heartbeat limits x this (lockstep: see Master.for_lockstep)
@@ -395,8 +417,12 @@ class Master:
         if self.network.notifier is not None:
             self.network.notifier.stop(1.0)
         # Shutting down a broken remote connection must not mask the error that broke it.
-        with contextlib.suppress(Exception):
+        try:
             self.network.bus.shutdown()
+        except Exception:
+            # python-can-remote's shutdown of a reset link raises before python-can marks the
+            # bus shut down; mark it, or __del__ retries and prints a traceback at exit.
+            self.network.bus._is_shutdown = True
 
 
 def describe(node_id: int) -> str:

@@ -12,6 +12,7 @@ other processes 5 % of each CPU should a FIFO thread ever spin.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import gc
 import os
@@ -52,10 +53,8 @@ class Realtime:
     def leave(self) -> None:
         """Back to normal scheduling and automatic GC (the process goes on, e.g. a bench)."""
         if self.priority:
-            try:
+            with contextlib.suppress(OSError):
                 os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-            except OSError:
-                pass
             self.priority = 0
         if self.gc_managed:
             gc.unfreeze()

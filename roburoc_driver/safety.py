@@ -53,12 +53,13 @@ def check(
     """The first reason to stop, most specific first; None when all is well.
 
     ``comm_emcy``: communication EMCY in the window, the limit, the window (s)."""
-    for node in silent:
-        return StopReason(
-            "silent-node",
-            node_name(node),
-            f"{node_name(node)} (node {node}) is silent: its heartbeat stopped",
-        )
+    if silent:
+        node = silent[0]
+        text = f"{node_name(node)} (node {node}) is silent: its heartbeat stopped"
+        if len(silent) > 1:  # all of them at once: the bus itself went away
+            names = ", ".join(node_name(n) for n in silent)
+            text = f"{len(silent)} nodes are silent: their heartbeats stopped ({names})"
+        return StopReason("silent-node", node_name(node), text)
     for node, state in not_operational:
         return StopReason(
             "nmt-state",

@@ -96,7 +96,8 @@ def _timing_by_minute(driver_log: FsPath, period: float) -> dict[int, dict]:
         over.append(bool(m["overrun"]))
     ta, la, oa = np.array(t), np.array(late), np.array(over)
     # a slot gap > 1 between consecutive logged ticks: deadlines skipped
-    gaps = np.concatenate([[0], np.maximum(0, np.round(np.diff(ta) / period) - 1)]) if len(ta) else ta
+    steps = np.round(np.diff(ta) / period) - 1 if len(ta) else ta
+    gaps = np.concatenate([[0], np.maximum(0, steps)]) if len(ta) else ta
     out: dict[int, dict] = {}
     minute = (ta // 60).astype(int) if len(ta) else ta.astype(int)
     for m in np.unique(minute):
