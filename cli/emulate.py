@@ -37,7 +37,8 @@ from roburoc_driver.protocol.clock import CLOCKS
     "faults",
     multiple=True,
     metavar="SPEC",
-    help="Inject a fault: silence:node=ID|NAME,at=SECONDS (after the node is operational).",
+    help="Inject a fault: silence:node=ID|NAME,at=SECONDS (after the node is operational); "
+    "frame faults on what the nodes send: drop:p=P, duplicate:p=P, delay:ms=D (realtime only).",
 )
 @live_option
 @handle_errors

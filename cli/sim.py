@@ -47,7 +47,8 @@ SIM_PATH = "line:length=8"
     "faults",
     multiple=True,
     metavar="SPEC",
-    help="Passed to the emulator: silence:node=ID|NAME,at=SECONDS.",
+    help="Passed to the emulator: silence:node=ID|NAME,at=SECONDS, drop:p=P, "
+    "duplicate:p=P, delay:ms=D (realtime only).",
 )
 @live_option
 @handle_errors
@@ -84,8 +85,10 @@ def sim(
     params = load_params(params_file)
     terrain = parse_scene(scene, params.physics.ground_mu)
     path = parse_path(path_spec)
-    for f in faults:
-        parse_fault(f)
+    from firmware_emulator.faults import FrameFault, check_clock
+
+    frame_faults = tuple(x for x in (parse_fault(f) for f in faults) if isinstance(x, FrameFault))
+    check_clock(frame_faults, clock)
     cfg = RunConfig(path, controller, speed, duration, rate, clock, terrain)
     cfg.validate(params)
     spec = choose_bus(bus)

@@ -21,6 +21,13 @@ import canopen
 
 from firmware_emulator.clock import LockstepGate, RealtimePacer
 from firmware_emulator.context import EmulatorContext
+from firmware_emulator.faults import (
+    KINDS,
+    FrameFault,
+    FrameFaults,
+    check_clock,
+    parse_frame_fault,
+)
 from firmware_emulator.nodes.base import FirmwareNode
 from firmware_emulator.nodes.drive import DriveFirmware
 from firmware_emulator.nodes.gate import Gate
@@ -56,10 +63,15 @@ class Fault:
     at: float
 
 
-def parse_fault(text: str) -> Fault:
+def parse_fault(text: str) -> Fault | FrameFault:
     spec = parse_spec(text, "--fault")
+    if spec.name in KINDS:
+        return parse_frame_fault(text, spec)
     if spec.name != "silence":
-        raise ConfigError(f"bad --fault {text!r}: only silence:node=ID,at=SECONDS is known")
+        raise ConfigError(
+            f"bad --fault {text!r}: known are silence:node=ID,at=SECONDS, drop:p=P, "
+            "delay:ms=D, duplicate:p=P"
+        )
     if "node" not in spec.items:
         raise ConfigError(f"bad --fault {text!r}: needs node=ID")
     try:
@@ -72,15 +84,22 @@ def parse_fault(text: str) -> Fault:
 class _Network(canopen.Network):
     """Drops everything a silenced node would send (a dead firmware is mute)."""
 
-    def __init__(self, bus: can.BusABC, silenced: set[int]) -> None:
+    def __init__(self, bus: can.BusABC, silenced: set[int], faults: FrameFaults | None) -> None:
         super().__init__(bus)
         self._silenced = silenced
         self.gate = Gate(self)
         self.listeners = [self.gate]
+        self.faults = faults  # --fault drop/delay/duplicate on every frame the nodes send
 
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
         if can_id & NODE_ID_MASK in self._silenced and can_id != COB_SYNC:
             return
+        if self.faults:
+            self.faults.send(can_id, bytes(data), remote)
+        else:
+            super().send_message(can_id, data, remote)
+
+    def send_raw(self, can_id: int, data: bytes, remote: bool = False) -> None:
         super().send_message(can_id, data, remote)
 
 
@@ -92,12 +111,14 @@ class Emulator:
         bus: BusSpec,
         clock: str = "realtime",
         log_path: str | None = None,
-        faults: tuple[Fault, ...] = (),
+        faults: tuple[Fault | FrameFault, ...] = (),
         live: Sink | None = None,
     ) -> None:
         self.params, self.scene, self.spec = params, scene, bus
         self.clock = Clock(clock)
-        self.faults = list(faults)
+        self.frame_faults = tuple(f for f in faults if isinstance(f, FrameFault))
+        check_clock(self.frame_faults, clock)
+        self.faults = [f for f in faults if isinstance(f, Fault)]
         self.ctx = EmulatorContext(params, clock)
         if live is not None and not log_path:
             log_path = os.devnull  # the live view alone: the same records, no file
@@ -163,7 +184,10 @@ class Emulator:
         self.world.settle()
         self.ctx.world = self.world
         self.bus = self._open_bus()
-        self.network = _Network(self.bus, self.ctx.silenced_ids)
+        self.network = _Network(self.bus, self.ctx.silenced_ids, None)
+        if self.frame_faults:
+            raw = self.network.send_raw
+            self.network.faults = FrameFaults(self.frame_faults, raw, self.params.physics.seed)
         self.nodes = self._make_nodes()
         self.by_id = {node.spec.node_id: node for node in self.nodes}
         for node in self.nodes:
@@ -263,7 +287,10 @@ class Emulator:
         """What the emulator refused or held back: the bus gate's counts and each node's
         (only kinds that occurred), for `bench flood` and the fault matrix."""
         nodes = {n.spec.name: dict(n.counters) for n in self.nodes if n.counters}
-        return {"bus": dict(self.network.gate.counters), "nodes": nodes}
+        out: dict[str, object] = {"bus": dict(self.network.gate.counters), "nodes": nodes}
+        if self.network.faults:
+            out["frame_faults"] = dict(self.network.faults.counters)
+        return out
 
     def wait(self, timeout: float | None = None) -> bool:
         """Block until stopped (or ``timeout``); True if stopped."""
@@ -273,6 +300,8 @@ class Emulator:
         self._stop.set()
         for t in self._threads:
             t.join(timeout=2.0)
+        if getattr(self, "network", None) is not None and self.network.faults:
+            self.network.faults.stop()
         if getattr(self, "network", None) is not None and self.network.notifier:
             self.network.notifier.stop(1.0)
         if self._server is not None:

@@ -206,6 +206,7 @@ class Master:
                 spec.node_id, object_dictionary(spec.device_type, spec.node_id)
             )
             node.sdo.RESPONSE_TIMEOUT = params.bus.sdo_timeout_s
+            node.sdo.MAX_RETRIES = params.bus.sdo_attempts  # canopen: attempts, not retries
             self.network.add_node(node)
             self.remote[spec.node_id] = node
             self.network.subscribe(COB_HEARTBEAT + spec.node_id, self._on_heartbeat)

@@ -114,6 +114,7 @@ class Bus:
     master_node_id: int
     boot_timeout_s: float
     sdo_timeout_s: float
+    sdo_attempts: int
     default_remote_port: int
     comm_emcy_limit: int  # communication EMCY tolerated within comm_emcy_window_s
     comm_emcy_window_s: float
