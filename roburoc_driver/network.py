@@ -7,6 +7,7 @@ before anything else sees it.
 from __future__ import annotations
 
 import contextlib
+import queue
 import socket
 import threading
 import time
@@ -17,7 +18,7 @@ from dataclasses import dataclass, field
 import can
 import canopen
 from canopen.network import MessageListener
-from canopen.sdo.exceptions import SdoError
+from canopen.sdo.exceptions import SdoCommunicationError, SdoError
 
 from roburoc_driver.errors import NetworkError
 from roburoc_driver.model.params import Params
@@ -360,12 +361,24 @@ class Master:
         progress("boot: all nodes OPERATIONAL")
 
     def _sdo(self, spec: NodeSpec, what: str, fn: Callable[[], object]) -> object:
-        try:
-            return fn()
-        except SdoError as exc:
-            raise NetworkError(
-                f"{spec.name} (node {spec.node_id}): SDO {what} failed: {exc}"
-            ) from None
+        """One SDO transfer; a communication error (a response lost, or a late duplicate of
+        the previous one answering this request) is tried again after the queue drains.
+        An abort is the node's answer: never retried."""
+        for attempt in range(self.params.bus.sdo_attempts):
+            try:
+                return fn()
+            except SdoCommunicationError as exc:
+                if attempt + 1 == self.params.bus.sdo_attempts:
+                    raise NetworkError(
+                        f"{spec.name} (node {spec.node_id}): SDO {what} failed: {exc}"
+                    ) from None
+                time.sleep(0.02)
+                self.remote[spec.node_id].sdo.responses = queue.Queue()
+            except SdoError as exc:
+                raise NetworkError(
+                    f"{spec.name} (node {spec.node_id}): SDO {what} failed: {exc}"
+                ) from None
+        raise AssertionError("unreachable")
 
     def _check_identity(self, spec: NodeSpec) -> None:
         node = self.remote[spec.node_id]
