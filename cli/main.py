@@ -13,6 +13,7 @@ from cli.drive import drive
 from cli.emulate import emulate
 from cli.log import log
 from cli.nodes import nodes
+from cli.nodes_fault_reset import fault_reset
 from cli.sim import sim
 
 
@@ -35,6 +36,7 @@ cli.add_command(log)
 bench.add_command(bench_log)
 bench.add_command(bench_live)
 bench.add_command(bench_soak)
+nodes.add_command(fault_reset)
 
 
 def main() -> None:

@@ -10,7 +10,7 @@ import click
 from cli.common import bus_option, handle_errors, params_option, print_json
 
 
-@click.command()
+@click.group(invoke_without_command=True)
 @bus_option
 @params_option
 @click.option(
@@ -27,10 +27,15 @@ from cli.common import bus_option, handle_errors, params_option, print_json
     help="A JSON list of {id, name, state, heartbeat_age_s, errors}.",
 )
 @handle_errors
-def nodes(bus: str | None, params_file: str | None, listen: float, as_json: bool) -> None:
+@click.pass_context
+def nodes(
+    ctx: click.Context, bus: str | None, params_file: str | None, listen: float, as_json: bool
+) -> None:
     """List the 16 nodes of the node table: id, name, NMT state, heartbeat age, errors (EMCY
     seen and the error register/field read by SDO). Passive except for those SDO reads; exit
-    1 if a node is missing."""
+    1 if a node is missing. `roburoc nodes fault-reset NODE`: clear a drive's fault."""
+    if ctx.invoked_subcommand is not None:
+        return
     import canopen.sdo.exceptions
 
     from roburoc_driver.bus import open_bus, resolve_bus_spec

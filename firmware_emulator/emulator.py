@@ -29,7 +29,7 @@ from firmware_emulator.faults import (
     parse_frame_fault,
 )
 from firmware_emulator.nodes.base import FirmwareNode
-from firmware_emulator.nodes.drive import DriveFirmware
+from firmware_emulator.nodes.drive import EMCY_OVERCURRENT, DriveFirmware
 from firmware_emulator.nodes.gate import Gate
 from firmware_emulator.nodes.sensors import (
     BumperFirmware,
@@ -56,7 +56,8 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class Fault:
-    """``silence:node=N,at=T``: node N stops sending T s after it became operational."""
+    """``silence:node=N,at=T``: node N stops sending T s after it became operational;
+    ``overcurrent:node=N,at=T``: drive N trips (CiA 402 FAULT, EMCY 0x2310) at T."""
 
     kind: str
     node_id: int
@@ -67,10 +68,10 @@ def parse_fault(text: str) -> Fault | FrameFault:
     spec = parse_spec(text, "--fault")
     if spec.name in KINDS:
         return parse_frame_fault(text, spec)
-    if spec.name != "silence":
+    if spec.name not in ("silence", "overcurrent"):
         raise ConfigError(
-            f"bad --fault {text!r}: known are silence:node=ID,at=SECONDS, drop:p=P, "
-            "delay:ms=D, duplicate:p=P"
+            f"bad --fault {text!r}: known are silence:node=ID,at=SECONDS, "
+            "overcurrent:node=DRIVE,at=SECONDS, drop:p=P, delay:ms=D, duplicate:p=P"
         )
     if "node" not in spec.items:
         raise ConfigError(f"bad --fault {text!r}: needs node=ID")
@@ -78,7 +79,10 @@ def parse_fault(text: str) -> Fault | FrameFault:
         at = float(spec.items.get("at", "0"))
     except ValueError:
         raise ConfigError(f"bad --fault {text!r}: at must be seconds") from None
-    return Fault(spec.name, resolve_node(spec.items["node"]).node_id, at)
+    node = resolve_node(spec.items["node"])
+    if spec.name == "overcurrent" and node.device_type != "drive":
+        raise ConfigError(f"bad --fault {text!r}: overcurrent needs a drive, not {node.name}")
+    return Fault(spec.name, node.node_id, at)
 
 
 class _Network(canopen.Network):
@@ -243,9 +247,14 @@ class Emulator:
                     node.operational_since is not None
                     and self.ctx.now() - node.operational_since >= fault.at
                 ):
-                    node.silence()
                     self.faults.remove(fault)
-                    self._event("fault", f"{node.spec.name} (node {fault.node_id}) silenced")
+                    if isinstance(node, DriveFirmware) and fault.kind == "overcurrent":
+                        node.trip(EMCY_OVERCURRENT)
+                        what = "tripped: over-current (FAULT, EMCY 0x2310)"
+                    else:
+                        node.silence()
+                        what = "silenced"
+                    self._event("fault", f"{node.spec.name} (node {fault.node_id}) {what}")
 
     def _step(self) -> None:
         world = self.world

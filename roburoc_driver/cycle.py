@@ -142,6 +142,14 @@ class Cycle:
         say = f"SAFE STOP: {reason.text}"
         return new, Event(tick.t, "safe-stop", reason.text, reason.node, say, reason.kind)
 
+    def stop_now(
+        self, state: CycleState, t: float, kind: str, text: str
+    ) -> tuple[CycleState, Event]:
+        """A safe stop for a reason the loop found outside the tick (its log failing)."""
+        reason = safety.StopReason(kind, None, text)
+        new = dataclasses.replace(state, phase=Phase.STOPPING, phase_t=t, stop_reason=reason)
+        return new, Event(t, "safe-stop", text, None, f"SAFE STOP: {text}", kind)
+
     # --- the phases ---------------------------------------------------------------------
     def _enable(
         self, state: CycleState, tick: Tick, est: Estimate, events: list[Event]

@@ -9,7 +9,9 @@ finished after the next deadline (realtime only).
 from __future__ import annotations
 
 import math
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -238,6 +240,10 @@ class Loop:
                     "missing": sorted(missing),
                 }
                 self.log.tick(tick.t, tick.snap, out.est, out.ref, out.cmd, timing)
+            if self.log and self.log.error and state.stop_reason is None:
+                text = f"driver log: {self.log.error} (disk full or file size limit)"
+                state, ev = self.cycle.stop_now(state, tick.t, "log", text)
+                self._report((ev,))
             self.rt.after_tick(k)
             k += 1
             n += 1
@@ -290,6 +296,8 @@ def run_driver(
     cfg.validate(params)
     # The bus thread must get the GIL quickly when a TPDO arrives (default switch: 5 ms).
     sys.setswitchinterval(0.0005)
+    if hasattr(signal, "SIGXFSZ") and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a file size limit: EFBIG, not death
     # Before any thread starts: the bus and log threads inherit the policy.
     realtime = Clock(cfg.clock) is Clock.REALTIME
     rt = enter_realtime(params.loop.realtime_priority if realtime else 0)

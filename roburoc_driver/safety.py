@@ -82,14 +82,15 @@ def check(
             f"{count} communication EMCY within {window:g} s (limit {limit}), the last from "
             f"{name} (node {node})",
         )
-    if enabled:
-        for node, d in zip(DRIVE_IDS, snap.drives, strict=True):
-            if d.state in (State402.FAULT, State402.FAULT_REACTION_ACTIVE):
-                return StopReason(
-                    "drive-fault",
-                    node_name(node),
-                    f"{node_name(node)} (node {node}) in {d.state.value}",
-                )
+    for node, d in zip(DRIVE_IDS, snap.drives, strict=True):
+        # enabling never resets a fault: a drive in FAULT stops the run in every phase
+        if d.state is State402.FAULT or (enabled and d.state is State402.FAULT_REACTION_ACTIVE):
+            return StopReason(
+                "drive-fault",
+                node_name(node),
+                f"{node_name(node)} (node {node}) in {d.state.value}: clear it with "
+                f"`roburoc nodes fault-reset {node_name(node)}`",
+            )
     for node, pressed in zip(BUMPER_IDS, snap.bumpers, strict=True):
         if pressed:
             return StopReason("bumper", node_name(node), f"{node_name(node)} pressed")

@@ -28,6 +28,7 @@ from roburoc_driver.protocol.records import DriveCommand, DriveStatus, Record
 
 S = State402
 EMCY_RPDO_TIMEOUT = 0x8250
+EMCY_OVERCURRENT = 0x2310  # CiA 301/402: continuous over-current (device output side)
 ABORT_VALUE_RANGE = 0x06090030  # value range of parameter exceeded (download only)
 STOPPED_SPEED = 0.05  # rad/s: below this the wheel counts as standing
 
@@ -105,10 +106,22 @@ class DriveFirmware(FirmwareNode):
         self.target_torque = record.target_torque
         self.target_velocity = record.target_velocity
 
-    def on_master_lost(self) -> None:
+    def trip(self, code: int) -> None:
+        """A device fault (``--fault overcurrent``): FAULT (after the fault reaction if the
+        drive ramps), 0x603F and the EMCY carry ``code``; only a fault reset clears it."""
         with self.lock:
             self._fault()
-            self.error_code = 0x8130
+            self.error_code = code
+        self.emcy(code)
+
+    def on_master_lost(self) -> None:
+        """Heartbeat consumer timeout (0x6007 = 1, fault): a drive with its power stage on
+        faults; a disabled one (a master that stopped the drives, then left) only records
+        it, or every clean exit would leave six faults for the operator to reset."""
+        with self.lock:
+            if self.state in (S.SWITCHED_ON, S.OPERATION_ENABLED, S.QUICK_STOP_ACTIVE):
+                self._fault()
+                self.error_code = 0x8130
 
     def on_nmt(self, old: int, new: int) -> None:
         super().on_nmt(old, new)

@@ -302,6 +302,11 @@ class DriverLog:
     def filter(self, t: float, fusion: Any) -> None:
         self.log.write("/driver/filter", filter_json(t, fusion))
 
+    @property
+    def error(self) -> str | None:
+        """Why the log stopped writing (disk full, file size limit), else None."""
+        return self.log.error
+
     def close(self) -> None:
         self.flush_frames()
         self.log.close()

@@ -9,6 +9,7 @@ about that much; :func:`read_messages` recovers what a killed writer left.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import struct
@@ -72,6 +73,7 @@ class McapLog:
         self._closed = False
         self.live = live
         self.count = 0
+        self.error: str | None = None  # why writing stopped (the file keeps its flushed part)
 
     def channel(self, topic: str, schema_name: str, schema: dict[str, Any]) -> int:
         """A JSON channel with its JSON Schema."""
@@ -107,14 +109,20 @@ class McapLog:
         with self._lock:
             if self._closed:
                 return
-            self._writer.add_message(
-                channel_id=self._channels[topic], log_time=t, publish_time=t, data=data
-            )
-            self.count += 1
-            now = time.monotonic()
-            if now - self._last_flush >= self._flush_s:
-                self._writer.flush()
-                self._last_flush = now
+            try:
+                self._writer.add_message(
+                    channel_id=self._channels[topic], log_time=t, publish_time=t, data=data
+                )
+                self.count += 1
+                now = time.monotonic()
+                if now - self._last_flush >= self._flush_s:
+                    self._writer.flush()
+                    self._last_flush = now
+            except OSError as exc:  # disk full, file size limit: keep what was flushed
+                self.error = f"{exc.strerror or exc} writing {self.path}"
+                self._closed = True
+                with contextlib.suppress(OSError):
+                    self._file.close()
 
     def close(self) -> None:
         with self._lock:

@@ -89,10 +89,12 @@ def next_state(state: State402, cw: int, prev_cw: int) -> State402:
 
 
 def enable_controlword(state: State402) -> int:
-    """Master side: the controlword that moves a drive one step toward OPERATION ENABLED."""
+    """Master side: the controlword that moves a drive one step toward OPERATION ENABLED.
+    A drive in FAULT stays there: a fault reset is the operator's (`roburoc nodes
+    fault-reset`), never automatic."""
     S = State402
     return {
-        S.FAULT: CW_FAULT_RESET,
+        S.FAULT: CW_SHUTDOWN,
         S.SWITCH_ON_DISABLED: CW_SHUTDOWN,
         S.READY_TO_SWITCH_ON: CW_SWITCH_ON,
         S.SWITCHED_ON: CW_ENABLE_OPERATION,
