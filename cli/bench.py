@@ -11,7 +11,7 @@ from pathlib import Path as FsPath
 
 import click
 
-from cli.common import handle_errors, params_option, print_json
+from cli.common import handle_errors, params_option, print_json, realtime_option
 
 
 @click.group()
@@ -29,6 +29,8 @@ def machine() -> str:
     "--seconds", type=float, default=10.0, show_default=True, help="Loop time per configuration, s."
 )
 @params_option
+@realtime_option
+@click.option("--load", type=int, default=0, show_default=True, help="CPU hogs run beside.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @click.option("--out", metavar="DIR", default=None, help="Keep the runs' logs here.")
 @click.option(
@@ -39,11 +41,16 @@ def machine() -> str:
 )
 @handle_errors
 def loop(
-    seconds: float, params_file: str | None, as_json: bool, out: str | None, bus: str | None
+    seconds: float,
+    params_file: str | None,
+    load: int,
+    as_json: bool,
+    out: str | None,
+    bus: str | None,
 ) -> None:
     """Lateness p50/p99/max and overruns of the realtime loop at 100 Hz and 500 Hz, and the
     lockstep real-time factor at 100 Hz, each against a fresh emulator process."""
-    from roburoc_driver.bench.loop import run_loop_bench
+    from roburoc_driver.bench.loop import cpu_hogs, run_loop_bench
     from roburoc_driver.errors import ConfigError
     from roburoc_driver.model.params import load_params
 
@@ -53,15 +60,18 @@ def loop(
     base = FsPath(out) if out else FsPath(tempfile.mkdtemp(prefix="roburoc-bench-"))
     say = (lambda m: None) if as_json else (lambda m: click.echo(m, err=True))
     try:
-        rows = run_loop_bench(params, params_file, seconds, base, bus, say)
+        if not 0 <= load <= 64:
+            raise ConfigError("--load must be in [0, 64]")
+        with cpu_hogs(load):
+            rows = run_loop_bench(params, params_file, seconds, base, bus, say)
     finally:
         if not out:
             shutil.rmtree(base, ignore_errors=True)
-    result = {"machine": machine(), "seconds": seconds, "runs": rows}
+    result = {"machine": machine(), "seconds": seconds, "load": load, "runs": rows}
     if as_json:
         print_json(result)
         return
-    click.echo(f"machine: {machine()}")
+    click.echo(f"machine: {machine()}; {load} CPU hogs beside")
     click.echo(
         f"{'clock':<9} {'rate':>6} {'ticks':>6} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} "
         f"{'overruns':>8} {'skipped':>7} {'bus %':>6} {'RTF':>6}"

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from cli.common import handle_errors, params_option, print_json
+from cli.common import handle_errors, params_option, print_json, realtime_option
 
 
 @click.command("soak")
@@ -17,6 +17,7 @@ from cli.common import handle_errors, params_option, print_json
 )
 @click.option("--rate", type=float, default=100.0, show_default=True, help="Loop rate, Hz.")
 @params_option
+@realtime_option
 @click.option("--out", metavar="DIR", default=None, help="Keep the run's logs here.")
 @click.option(
     "--bus",

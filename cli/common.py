@@ -76,6 +76,26 @@ def live_option(fn: Callable[..., Any]) -> Callable[..., Any]:
     )(fn)
 
 
+def realtime_option(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """``--no-realtime``: no SCHED_FIFO, memory locking or GC control (this process and the
+    emulator child it starts); realtime runs ask for them by default (params
+    ``loop.realtime_priority``)."""
+
+    def opt_out(ctx: click.Context, param: click.Parameter, value: bool) -> bool:
+        if value:
+            os.environ["ROBUROC_NO_REALTIME"] = "1"
+        return value
+
+    return click.option(
+        "--no-realtime",
+        "no_realtime",
+        is_flag=True,
+        expose_value=False,
+        callback=opt_out,
+        help="Run at normal priority: no SCHED_FIFO, no mlockall, automatic GC.",
+    )(fn)
+
+
 def params_option(fn: Callable[..., Any]) -> Callable[..., Any]:
     return click.option(
         "--params",

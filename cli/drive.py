@@ -13,6 +13,7 @@ from cli.common import (
     live_option,
     params_option,
     print_json,
+    realtime_option,
     run_options,
 )
 from roburoc_driver.protocol.clock import CLOCKS
@@ -21,6 +22,7 @@ from roburoc_driver.protocol.clock import CLOCKS
 @click.command()
 @bus_option
 @params_option
+@realtime_option
 @run_options()
 @click.option(
     "--clock",

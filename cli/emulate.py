@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from cli.common import bus_option, handle_errors, live_option, params_option
+from cli.common import bus_option, handle_errors, live_option, params_option, realtime_option
 from roburoc_driver.protocol.clock import CLOCKS
 
 
@@ -17,6 +17,7 @@ from roburoc_driver.protocol.clock import CLOCKS
     help="NAME[:key=value,...] or a scene TOML file (see `roburoc sim --help`).",
 )
 @params_option
+@realtime_option
 @click.option(
     "--clock",
     type=click.Choice(CLOCKS),

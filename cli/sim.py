@@ -12,6 +12,7 @@ from cli.common import (
     live_option,
     params_option,
     print_json,
+    realtime_option,
     run_options,
 )
 from roburoc_driver.protocol.clock import CLOCKS
@@ -24,6 +25,7 @@ SIM_PATH = "line:length=8"
 @click.command()
 @run_options(scene=SIM_SCENE, path=SIM_PATH)
 @params_option
+@realtime_option
 @click.option(
     "--clock",
     type=click.Choice(CLOCKS),

@@ -19,6 +19,7 @@ import os
 from dataclasses import dataclass, field
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
+OPT_OUT_ENV = "ROBUROC_NO_REALTIME"  # set (by --no-realtime): normal priority, child too
 GC_YOUNG_EVERY = 10  # ticks between generation-1 collections, in the tick's slack
 GC_FULL_EVERY = 3000  # ticks between full collections (30 s at 100 Hz)
 
@@ -66,7 +67,7 @@ def enter_realtime(priority: int, *, lock_memory: bool = True, manage_gc: bool =
     """SCHED_FIFO at ``priority`` (1-99; 0: leave everything as it is) for this thread and the
     threads it starts, mlockall, and automatic GC off (the loop collects between ticks)."""
     rt = Realtime()
-    if priority <= 0:
+    if priority <= 0 or os.environ.get(OPT_OUT_ENV):
         return rt
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))

@@ -3,7 +3,10 @@ lockstep real-time factor, each run against a fresh emulator process (``bench lo
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+import subprocess
+import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path as FsPath
 
 from roburoc_driver.experiments.simrun import SimSetup, choose_bus, simulate
@@ -45,3 +48,20 @@ def run_loop_bench(
         _, s = simulate(setup, progress=lambda m: None)
         rows.append({k: s[k] for k in KEYS} | {"clock": clock, "rate_hz": rate})
     return rows
+
+
+# A busy loop that dies with its parent (PR_SET_PDEATHSIG = 1, SIGKILL = 9).
+_HOG = "import ctypes; ctypes.CDLL(None).prctl(1, 9)\nwhile True: pass"
+
+
+@contextlib.contextmanager
+def cpu_hogs(n: int) -> Iterator[list[int]]:
+    """``n`` processes spinning at normal priority beside the bench (``--load N``); each is
+    killed by its pid at the end (and dies with this process if it is killed)."""
+    hogs = [subprocess.Popen([sys.executable, "-c", _HOG]) for _ in range(n)]
+    try:
+        yield [h.pid for h in hogs]
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
