@@ -13,6 +13,7 @@ import signal
 import sys
 import threading
 import time
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -69,8 +70,9 @@ class RunConfig:
 @dataclass
 class RunResult:
     ticks: int = 0
-    lateness_ms: list[float] = field(default_factory=list)
-    work_ms: list[float] = field(default_factory=list)
+    # 8 B a tick each (a list of floats is 32 B: 11.5 MB in a 30-minute soak at 100 Hz)
+    lateness_ms: array[float] = field(default_factory=lambda: array("d"))
+    work_ms: array[float] = field(default_factory=lambda: array("d"))
     overruns: int = 0
     skipped: int = 0  # deadlines missed altogether (loop more than a period behind)
     missing_tpdo_ticks: int = 0
