@@ -84,12 +84,15 @@ def test_sigkilled_emulator_is_a_safe_stop_exit_3_naming_the_silent_nodes(tmp_pa
     assert 0 < (stop_ns - t_kill) / 1e6 <= 300 + 20
 
 
-@pytest.mark.parametrize("fault", ["drop:p=0.01", "duplicate:p=0.05"])
-def test_lost_and_duplicated_frames_the_run_completes_losses_counted(fault, tmp_path):
+# Loss in realtime: in lockstep each missing TPDO costs its 0.2 s wait, a slow test.
+@pytest.mark.parametrize(
+    ("fault", "clock"), [("drop:p=0.01", "realtime"), ("duplicate:p=0.05", "lockstep")]
+)
+def test_lost_and_duplicated_frames_the_run_completes_losses_counted(fault, clock, tmp_path):
     spec = BusSpec("remote", f"ws://127.0.0.1:{free_port()}")
-    args = ["--bus", str(spec), "--clock", "lockstep", "--log", str(tmp_path / "emu.mcap")]
+    args = ["--bus", str(spec), "--clock", clock, "--log", str(tmp_path / "emu.mcap")]
     with EmulatorProcess([*args, "--fault", fault]):
-        result = _run(spec, tmp_path, clock="lockstep", length=3)
+        result = _run(spec, tmp_path, clock=clock, length=3)
     assert result.completed and not result.safe_stops
     counts = _counters(tmp_path / "emu.mcap")["frame_faults"]
     if fault.startswith("drop"):
@@ -113,19 +116,20 @@ def test_drive_fault_stops_stays_and_is_cleared_by_fault_reset(start_emulator, t
     first = _run(spec, tmp_path)
     assert first.safe_stops[0]["node"] == "drive_ML"
     assert "0x2310" in first.safe_stops[0]["text"]
-    second = _run(spec, tmp_path / "x" if (tmp_path / "x").mkdir() is None else tmp_path)
+    (tmp_path / "x").mkdir()
+    second = _run(spec, tmp_path / "x")
     assert "fault-reset drive_ML" in second.safe_stops[0]["text"], "the fault was reset"
     p = _cli("nodes", "fault-reset", "drive_ML", "--bus", str(spec))
     out, err = p.communicate(timeout=30)
     assert p.returncode == 0, err
     assert "0x2310 reset -> SWITCH ON DISABLED" in out
-    third = _run(spec, tmp_path / "x", length=2)
+    third = _run(spec, tmp_path, length=2)
     assert third.completed and not third.safe_stops
 
 
 def test_full_disk_under_the_driver_log_is_a_safe_stop_log_readable(tmp_path):
     spec = BusSpec("remote", f"ws://127.0.0.1:{free_port()}")
-    limit = 3_000_000  # bytes: RLIMIT_FSIZE, about 2 s of a realtime run's log
+    limit = 1_000_000  # bytes: RLIMIT_FSIZE, about 4 s of a realtime run's log
 
     def cap() -> None:
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
