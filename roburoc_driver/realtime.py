@@ -57,6 +57,10 @@ class Realtime:
             with contextlib.suppress(OSError):
                 os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
             self.priority = 0
+        if self.locked:  # MCL_FUTURE would lock everything the process allocates later
+            with contextlib.suppress(OSError, AttributeError):
+                ctypes.CDLL(None).munlockall()
+            self.locked = False
         if self.gc_managed:
             gc.unfreeze()
             gc.enable()
