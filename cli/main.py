@@ -8,10 +8,12 @@ from cli.analyze import analyze
 from cli.bench import bench
 from cli.bench_live import bench_live
 from cli.bench_log import bench_log
+from cli.bench_soak import bench_soak
 from cli.drive import drive
 from cli.emulate import emulate
 from cli.log import log
 from cli.nodes import nodes
+from cli.nodes_fault_reset import fault_reset
 from cli.sim import sim
 
 
@@ -33,6 +35,8 @@ cli.add_command(analyze)
 cli.add_command(log)
 bench.add_command(bench_log)
 bench.add_command(bench_live)
+bench.add_command(bench_soak)
+nodes.add_command(fault_reset)
 
 
 def main() -> None:

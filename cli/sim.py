@@ -12,6 +12,7 @@ from cli.common import (
     live_option,
     params_option,
     print_json,
+    realtime_option,
     run_options,
 )
 from roburoc_driver.protocol.clock import CLOCKS
@@ -24,6 +25,7 @@ SIM_PATH = "line:length=8"
 @click.command()
 @run_options(scene=SIM_SCENE, path=SIM_PATH)
 @params_option
+@realtime_option
 @click.option(
     "--clock",
     type=click.Choice(CLOCKS),
@@ -47,7 +49,8 @@ SIM_PATH = "line:length=8"
     "faults",
     multiple=True,
     metavar="SPEC",
-    help="Passed to the emulator: silence:node=ID|NAME,at=SECONDS.",
+    help="Passed to the emulator: silence:node=ID|NAME,at=SECONDS, drop:p=P, "
+    "duplicate:p=P, delay:ms=D (realtime only).",
 )
 @live_option
 @handle_errors
@@ -84,8 +87,10 @@ def sim(
     params = load_params(params_file)
     terrain = parse_scene(scene, params.physics.ground_mu)
     path = parse_path(path_spec)
-    for f in faults:
-        parse_fault(f)
+    from firmware_emulator.faults import FrameFault, check_clock
+
+    frame_faults = tuple(x for x in (parse_fault(f) for f in faults) if isinstance(x, FrameFault))
+    check_clock(frame_faults, clock)
     cfg = RunConfig(path, controller, speed, duration, rate, clock, terrain)
     cfg.validate(params)
     spec = choose_bus(bus)

@@ -15,6 +15,7 @@ from roburoc_driver.logs.live import LiveServer
 from roburoc_driver.model.params import load_params
 from roburoc_driver.model.terrain import parse_scene
 from roburoc_driver.protocol.clock import Clock
+from roburoc_driver.realtime import enter_realtime
 
 
 def serve(
@@ -45,6 +46,12 @@ def serve(
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    # A realtime emulator stands for hardware: FIFO one below the driver, before its
+    # threads start (they inherit it); never in lockstep, which runs flat out.
+    prio = params.loop.realtime_priority - 1 if Clock(clock) is Clock.REALTIME else 0
+    rt = enter_realtime(max(prio, 0), manage_gc=False)
+    if prio > 0:
+        say(rt.message())
     try:
         em.start()
         say(
@@ -59,5 +66,6 @@ def serve(
             live.close()
         if em.clock is Clock.LOCKSTEP:
             say(f"{TIMING}: {json.dumps(em.split.per_tick_ms())}")
+        rt.leave()
     if em.error is not None:
         raise RoburocError(f"emulator failed: {em.error}")

@@ -9,8 +9,11 @@ finished after the next deadline (realtime only).
 from __future__ import annotations
 
 import math
+import signal
 import sys
+import threading
 import time
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -36,6 +39,7 @@ from roburoc_driver.protocol.cia402 import State402
 from roburoc_driver.protocol.clock import CLOCKS, Clock
 from roburoc_driver.protocol.nodes import DRIVE_IDS
 from roburoc_driver.protocol.schedule import SyncSchedule, sync_counter
+from roburoc_driver.realtime import Realtime, enter_realtime
 from roburoc_driver.vocabulary import DriveMode, Estimate
 
 
@@ -66,8 +70,9 @@ class RunConfig:
 @dataclass
 class RunResult:
     ticks: int = 0
-    lateness_ms: list[float] = field(default_factory=list)
-    work_ms: list[float] = field(default_factory=list)
+    # 8 B a tick each (a list of floats is 32 B: 11.5 MB in a 30-minute soak at 100 Hz)
+    lateness_ms: array[float] = field(default_factory=lambda: array("d"))
+    work_ms: array[float] = field(default_factory=lambda: array("d"))
     overruns: int = 0
     skipped: int = 0  # deadlines missed altogether (loop more than a period behind)
     missing_tpdo_ticks: int = 0
@@ -80,6 +85,7 @@ class RunResult:
     wall_s: float = 0.0
     sim_s: float = 0.0
     completed: bool = False
+    bus_lost: str | None = None  # the link's failure, when the bus went away
     final_estimate: Estimate | None = None
     # Seconds spent per part of the loop's ticks: waiting for the TPDOs, the cycle (estimate,
     # plan, control), encoding and sending the commands, writing the driver log.
@@ -114,6 +120,7 @@ class RunResult:
             "safe_stops": len(self.safe_stops),
             "safe_stop_reasons": [s["text"] for s in self.safe_stops],
             "completed": self.completed,
+            "bus_lost": self.bus_lost,
             "loop_s": self.sim_s,
             "wall_s": self.wall_s,
             "real_time_factor": self.sim_s / self.wall_s if self.wall_s > 0 else 0.0,
@@ -169,6 +176,7 @@ class Loop:
         if on_answer is not None:
             on_answer.append(devices.on_answer)
         self._syncs = 0  # SYNCs sent by the loop
+        self.rt = Realtime()  # run_driver sets what the OS granted
 
     def _send_command(self, snap: Snapshot, out: Output) -> None:
         with self.master.batch():
@@ -267,6 +275,11 @@ class Loop:
                 }
                 self.log.tick(tick.t, tick.snap, out.est, out.ref, out.cmd, timing)
                 split["logging"] += time.perf_counter() - t_log
+            if self.log and self.log.error and state.stop_reason is None:
+                text = f"driver log: {self.log.error} (disk full or file size limit)"
+                state, ev = self.cycle.stop_now(state, tick.t, "log", text)
+                self._report((ev,))
+            self.rt.after_tick(k)
             k += 1
             n += 1
             r.ticks = k
@@ -282,6 +295,7 @@ class Loop:
         r.bad_frames = self.devices.decode_errors
         r.ignored_frames = self.master.check.report()
         r.emcy_counts = self.master.emcy_report()
+        r.bus_lost = self.master.network.lost
         return r
 
 
@@ -318,9 +332,20 @@ def run_driver(
     cfg.validate(params)
     # The bus thread must get the GIL quickly when a TPDO arrives (default switch: 5 ms).
     sys.setswitchinterval(0.0005)
-    log = _driver_log(params, cfg, log_path, live) if log_path else None
-    can_bus = open_bus(bus)
-    master = Master(can_bus, params)
+    if hasattr(signal, "SIGXFSZ") and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a file size limit: EFBIG, not death
+    # Before any thread starts: the bus and log threads inherit the policy.
+    realtime = Clock(cfg.clock) is Clock.REALTIME
+    rt = enter_realtime(params.loop.realtime_priority if realtime else 0)
+    if realtime:
+        progress(rt.message())
+    try:
+        log = _driver_log(params, cfg, log_path, live) if log_path else None
+        can_bus = open_bus(bus)
+        master = Master(can_bus, params)
+    except BaseException:
+        rt.leave()
+        raise
     devices = Devices()
     for cob in devices.tpdo_cob_ids:
         master.network.subscribe(
@@ -330,6 +355,7 @@ def run_driver(
         master.tap.sinks.append(log.frame)
     try:
         loop = Loop(params, master, devices, cfg, log, progress)
+        loop.rt = rt
         progress(f"bus {bus} ({bus.source}); booting the CANopen network")
         if Clock(cfg.clock) is Clock.LOCKSTEP:
             master.for_lockstep()
@@ -343,3 +369,4 @@ def run_driver(
         master.close()
         if log:
             log.close()
+        rt.leave()

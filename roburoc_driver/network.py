@@ -7,6 +7,7 @@ before anything else sees it.
 from __future__ import annotations
 
 import contextlib
+import queue
 import socket
 import threading
 import time
@@ -17,7 +18,7 @@ from dataclasses import dataclass, field
 import can
 import canopen
 from canopen.network import MessageListener
-from canopen.sdo.exceptions import SdoError
+from canopen.sdo.exceptions import SdoCommunicationError, SdoError
 
 from roburoc_driver.errors import NetworkError
 from roburoc_driver.model.params import Params
@@ -51,6 +52,12 @@ class FrameTap(can.Listener):
         self.sinks: list[Callable[[str, int, bytes, float], None]] = []
         self._by_dlc = [0] * 9  # frames seen per data length: constant memory on long runs
         self._lock = threading.Lock()
+        self.on_link_error: Callable[[BaseException], None] | None = None
+
+    def on_error(self, exc: Exception) -> None:
+        """The notifier's receive failed (the other end went away): handled, no traceback."""
+        if self.on_link_error is not None:
+            self.on_link_error(exc)
 
     def on_message_received(self, msg: can.Message) -> None:
         self._record("rx", msg.arbitration_id, bytes(msg.data), msg.timestamp or time.time())
@@ -149,10 +156,25 @@ class _TappedNetwork(canopen.Network):
         super().__init__(bus)
         self.tap = tap
 
+        self.lost: str | None = None  # why the bus went away (emulator killed, link down)
+
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
         data = bytes(data)
         self.tap.on_tx(can_id, data)
-        super().send_message(can_id, data, remote)
+        if self.lost is not None:
+            return  # a lost bus: the nodes fall silent and supervision stops the run
+        try:
+            super().send_message(can_id, data, remote)
+        except (OSError, can.CanError) as exc:
+            self.bus_lost(exc)
+
+    def bus_lost(self, exc: BaseException) -> None:
+        """First failure of the link, either direction: recorded, never raised into the
+        loop (the heartbeat supervision names the nodes gone silent and stops safely)."""
+        if self.lost is None:
+            self.lost = f"{type(exc).__name__}: {exc}"
+        if self.notifier is not None:
+            self.notifier._stopped = True  # a dead link would make recv fail in a spin
 
 
 @dataclass
@@ -185,11 +207,13 @@ class Master:
                 spec.node_id, object_dictionary(spec.device_type, spec.node_id)
             )
             node.sdo.RESPONSE_TIMEOUT = params.bus.sdo_timeout_s
+            node.sdo.MAX_RETRIES = params.bus.sdo_attempts  # canopen: attempts, not retries
             self.network.add_node(node)
             self.remote[spec.node_id] = node
             self.network.subscribe(COB_HEARTBEAT + spec.node_id, self._on_heartbeat)
             self.network.subscribe(COB_EMCY + spec.node_id, self._on_emcy)
         self.network.notifier = can.Notifier(bus, self.network.listeners, 0.5)
+        self.tap.on_link_error = self.network.bus_lost
         self._next_heartbeat = 0.0
         self._latch = False  # set when every node reported OPERATIONAL after the start
         self.tolerance = 1.0  # heartbeat limits x this (lockstep: see Master.for_lockstep)
@@ -343,12 +367,24 @@ class Master:
         progress("boot: all nodes OPERATIONAL")
 
     def _sdo(self, spec: NodeSpec, what: str, fn: Callable[[], object]) -> object:
-        try:
-            return fn()
-        except SdoError as exc:
-            raise NetworkError(
-                f"{spec.name} (node {spec.node_id}): SDO {what} failed: {exc}"
-            ) from None
+        """One SDO transfer; a communication error (a response lost, or a late duplicate of
+        the previous one answering this request) is tried again after the queue drains.
+        An abort is the node's answer: never retried."""
+        for attempt in range(self.params.bus.sdo_attempts):
+            try:
+                return fn()
+            except SdoCommunicationError as exc:
+                if attempt + 1 == self.params.bus.sdo_attempts:
+                    raise NetworkError(
+                        f"{spec.name} (node {spec.node_id}): SDO {what} failed: {exc}"
+                    ) from None
+                time.sleep(0.02)
+                self.remote[spec.node_id].sdo.responses = queue.Queue()
+            except SdoError as exc:
+                raise NetworkError(
+                    f"{spec.name} (node {spec.node_id}): SDO {what} failed: {exc}"
+                ) from None
+        raise AssertionError("unreachable")
 
     def _check_identity(self, spec: NodeSpec) -> None:
         node = self.remote[spec.node_id]
@@ -401,8 +437,12 @@ class Master:
         if self.network.notifier is not None:
             self.network.notifier.stop(1.0)
         # Shutting down a broken remote connection must not mask the error that broke it.
-        with contextlib.suppress(Exception):
+        try:
             self.network.bus.shutdown()
+        except Exception:
+            # python-can-remote's shutdown of a reset link raises before python-can marks the
+            # bus shut down; mark it, or __del__ retries and prints a traceback at exit.
+            self.network.bus._is_shutdown = True
 
 
 def describe(node_id: int) -> str:

@@ -53,12 +53,13 @@ def check(
     """The first reason to stop, most specific first; None when all is well.
 
     ``comm_emcy``: communication EMCY in the window, the limit, the window (s)."""
-    for node in silent:
-        return StopReason(
-            "silent-node",
-            node_name(node),
-            f"{node_name(node)} (node {node}) is silent: its heartbeat stopped",
-        )
+    if silent:
+        node = silent[0]
+        text = f"{node_name(node)} (node {node}) is silent: its heartbeat stopped"
+        if len(silent) > 1:  # all of them at once: the bus itself went away
+            names = ", ".join(node_name(n) for n in silent)
+            text = f"{len(silent)} nodes are silent: their heartbeats stopped ({names})"
+        return StopReason("silent-node", node_name(node), text)
     for node, state in not_operational:
         return StopReason(
             "nmt-state",
@@ -81,14 +82,15 @@ def check(
             f"{count} communication EMCY within {window:g} s (limit {limit}), the last from "
             f"{name} (node {node})",
         )
-    if enabled:
-        for node, d in zip(DRIVE_IDS, snap.drives, strict=True):
-            if d.state in (State402.FAULT, State402.FAULT_REACTION_ACTIVE):
-                return StopReason(
-                    "drive-fault",
-                    node_name(node),
-                    f"{node_name(node)} (node {node}) in {d.state.value}",
-                )
+    for node, d in zip(DRIVE_IDS, snap.drives, strict=True):
+        # enabling never resets a fault: a drive in FAULT stops the run in every phase
+        if d.state is State402.FAULT or (enabled and d.state is State402.FAULT_REACTION_ACTIVE):
+            return StopReason(
+                "drive-fault",
+                node_name(node),
+                f"{node_name(node)} (node {node}) in {d.state.value}: clear it with "
+                f"`roburoc nodes fault-reset {node_name(node)}`",
+            )
     for node, pressed in zip(BUMPER_IDS, snap.bumpers, strict=True):
         if pressed:
             return StopReason("bumper", node_name(node), f"{node_name(node)} pressed")

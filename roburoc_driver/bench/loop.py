@@ -14,9 +14,12 @@ tick cannot be shorter than the larger, whatever the load during the measurement
 
 from __future__ import annotations
 
+import contextlib
 import json
+import subprocess
+import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path as FsPath
 
 from firmware_emulator import TIMING
@@ -118,3 +121,20 @@ def run_loop_bench(
             row["split_ms"] = split_ms(result, emu)
         rows.append(row)
     return rows
+
+
+# A busy loop that dies with its parent (PR_SET_PDEATHSIG = 1, SIGKILL = 9).
+_HOG = "import ctypes; ctypes.CDLL(None).prctl(1, 9)\nwhile True: pass"
+
+
+@contextlib.contextmanager
+def cpu_hogs(n: int) -> Iterator[list[int]]:
+    """``n`` processes spinning at normal priority beside the bench (``--load N``); each is
+    killed by its pid at the end (and dies with this process if it is killed)."""
+    hogs = [subprocess.Popen([sys.executable, "-c", _HOG]) for _ in range(n)]
+    try:
+        yield [h.pid for h in hogs]
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()

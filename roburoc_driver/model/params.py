@@ -137,6 +137,7 @@ class Bus:
     master_node_id: int
     boot_timeout_s: float
     sdo_timeout_s: float
+    sdo_attempts: int
     default_remote_port: int
     comm_emcy_limit: int  # communication EMCY tolerated within comm_emcy_window_s
     comm_emcy_window_s: float
@@ -146,6 +147,7 @@ class Bus:
 class Loop:
     rate_hz: float
     max_rate_hz: float
+    realtime_priority: int  # SCHED_FIFO priority of a realtime run's driver; 0: off
 
 
 @dataclass(frozen=True)
