@@ -22,7 +22,6 @@ import canopen
 
 from firmware_emulator.clock import RealtimePacer, TickSplit
 from firmware_emulator.context import EmulatorContext
-from firmware_emulator.link import Hub, Server
 from firmware_emulator.faults import (
     KINDS,
     FrameFault,
@@ -30,6 +29,7 @@ from firmware_emulator.faults import (
     check_clock,
     parse_frame_fault,
 )
+from firmware_emulator.link import Hub, Server
 from firmware_emulator.nodes.base import FirmwareNode
 from firmware_emulator.nodes.drive import EMCY_OVERCURRENT, DriveFirmware
 from firmware_emulator.nodes.gate import Gate
