@@ -212,9 +212,16 @@ def flood(
 @click.option("--cases", type=int, default=10000, show_default=True, help="Cases in all.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--target", "targets", multiple=True, help="Only these targets (repeatable).")
+@click.option(
+    "--jobs",
+    type=int,
+    default=1,
+    show_default=True,
+    help="Worker processes; the cases go in chunks of 20,000 with their own seeds.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @handle_errors
-def fuzz(cases: int, seed: int, targets: tuple[str, ...], as_json: bool) -> None:
+def fuzz(cases: int, seed: int, targets: tuple[str, ...], jobs: int, as_json: bool) -> None:
     """Property-based fuzzing (hypothesis) of every decoder and parser of outside input: the
     PDO codec, the firmware's SDO server, scene/path/fault specs, scene TOML, path CSV and
     parameter TOML.  Each input must be accepted or refused with one clear error.  Exit 1
@@ -233,16 +240,28 @@ def fuzz(cases: int, seed: int, targets: tuple[str, ...], as_json: bool) -> None
         raise ConfigError(f"unknown --target {unknown[0]!r}: choose from {', '.join(names)}")
     if not 1 <= cases <= 10**8:
         raise ConfigError("--cases must be in [1, 1e8]")
+    if not 1 <= jobs <= 256:
+        raise ConfigError("--jobs must be in [1, 256]")
+    import time
+
     say = (lambda m: None) if as_json else (lambda m: click.echo(m, err=True))
-    rows = run_fuzz(cases, seed, targets, say)
-    total = {"cases": sum(r["cases"] for r in rows), "seconds": sum(r["seconds"] for r in rows)}
+    t0 = time.perf_counter()
+    rows = run_fuzz(cases, seed, targets, say, jobs=jobs)
+    total = {
+        "cases": sum(r["cases"] for r in rows),
+        "seconds": sum(r["seconds"] for r in rows),
+        "wall_seconds": time.perf_counter() - t0,
+        "jobs": jobs,
+    }
     failed = [r for r in rows if r["failure"]]
     if as_json:
         print_json({"machine": machine(), "total": total, "targets": rows})
     else:
         click.echo(f"machine: {machine()}")
         click.echo(
-            f"{total['cases']} cases in {total['seconds']:.1f} s, {len(failed)} targets failed"
+            f"{total['cases']} cases in {total['wall_seconds']:.1f} s wall "
+            f"({total['seconds']:.1f} s in the targets, --jobs {jobs}), "
+            f"{len(failed)} targets failed"
         )
         for r in failed:
             click.echo(f"FAILED {r['target']}: {r['failure']}")

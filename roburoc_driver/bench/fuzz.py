@@ -303,16 +303,72 @@ def run_target(target: Target, cases: int, seed: int) -> dict[str, Any]:
     }
 
 
-def run_fuzz(
-    cases: int, seed: int = 0, only: tuple[str, ...] = (), say: Callable[[str], None] = print
-) -> list[dict[str, Any]]:
-    targets = [t for t in TARGETS if not only or t.name in only]
+CHUNK = 20_000  # cases per hypothesis run: bounds its per-run bookkeeping, spreads over jobs
+
+
+def _chunk(name: str, cases: int, seed: int) -> dict[str, Any]:
+    """One hypothesis run of one target, by name (a picklable task for a worker process)."""
+    return run_target(next(t for t in TARGETS if t.name == name), cases, seed)
+
+
+def _plan(targets: list[Target], cases: int, seed: int) -> list[tuple[str, int, int]]:
+    """(target, cases, seed) chunks: ``cases`` shared evenly, each chunk its own seed so the
+    chunks draw different inputs, the whole plan reproducible from ``seed``."""
     per = max(1, cases // len(targets))
+    plan = []
+    for t in targets:
+        for k, start in enumerate(range(0, per, CHUNK)):
+            plan.append((t.name, min(CHUNK, per - start), seed * 1_000_003 + k))
+    return plan
+
+
+def _merge(targets: list[Target], parts: list[dict[str, Any]]) -> list[dict[str, Any]]:
     rows = []
     for t in targets:
-        rows.append(run_target(t, per, seed))
-        r = rows[-1]
-        say(f"{t.name}: {r['cases']} cases in {r['seconds']:.1f} s" + (
-            f", FAILED: {r['failure']}" if r["failure"] else ""
-        ))  # fmt: skip
+        mine = [p for p in parts if p["target"] == t.name]
+        failures = [p["failure"] for p in mine if p["failure"]]
+        rows.append(
+            {
+                "target": t.name,
+                "what": t.what,
+                "cases": sum(p["cases"] for p in mine),
+                "seconds": sum(p["seconds"] for p in mine),  # CPU-side time, summed over chunks
+                "failure": failures[0] if failures else None,
+            }
+        )
     return rows
+
+
+def run_fuzz(
+    cases: int,
+    seed: int = 0,
+    only: tuple[str, ...] = (),
+    say: Callable[[str], None] = print,
+    jobs: int = 1,
+) -> list[dict[str, Any]]:
+    """Every target (or ``only`` these), ``cases`` in all, over ``jobs`` worker processes."""
+    targets = [t for t in TARGETS if not only or t.name in only]
+    plan = _plan(targets, cases, seed)
+    parts: list[dict[str, Any]] = []
+
+    def report(p: dict[str, Any]) -> None:
+        parts.append(p)
+        done = sum(q["cases"] for q in parts)
+        say(f"{p['target']}: {p['cases']} cases in {p['seconds']:.1f} s ({done} done)" + (
+            f", FAILED: {p['failure']}" if p["failure"] else ""
+        ))  # fmt: skip
+
+    if jobs <= 1:
+        for name, n, s in plan:
+            report(_chunk(name, n, s))
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        # spawn: a clean interpreter per worker, nothing inherited from the caller's threads
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+            futures = [pool.submit(_chunk, *task) for task in plan]
+            for f in as_completed(futures):
+                report(f.result())
+    return _merge(targets, parts)

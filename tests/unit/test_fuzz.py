@@ -41,3 +41,20 @@ def test_hostile_sizes_are_clear_errors_before_any_allocation(tmp_path):
     with pytest.raises(ConfigError, match="within"):
         parse_path(str(far))
     assert os.path.getsize(big) == 2 * 1024**3
+
+
+def test_cases_split_into_chunks_with_their_own_seeds():
+    from roburoc_driver.bench.fuzz import CHUNK, _plan
+
+    plan = _plan(TARGETS[:2], 2 * (2 * CHUNK + 7), seed=3)
+    for t in TARGETS[:2]:
+        mine = [p for p in plan if p[0] == t.name]
+        assert sum(n for _, n, _ in mine) == 2 * CHUNK + 7
+        assert len({s for _, _, s in mine}) == len(mine) == 3
+    assert _plan(TARGETS[:2], 2 * (2 * CHUNK + 7), seed=3) == plan  # reproducible
+
+
+def test_two_worker_processes_run_every_case():
+    rows = run_fuzz(2 * 60, seed=2, only=("spec", "pdo-decode"), say=lambda m: None, jobs=2)
+    assert {r["target"]: r["cases"] for r in rows} == {"pdo-decode": 60, "spec": 60}
+    assert [r["failure"] for r in rows] == [None, None]
