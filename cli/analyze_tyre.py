@@ -51,7 +51,8 @@ def _by_tyre(rows: list[dict]) -> dict[str, list[dict]]:
 @click.option(
     "--skid",
     is_flag=True,
-    help="Also measure the skid factor (robot turns at 0.5, 1, 2 m/s, 0.4 m/s wheel difference).",
+    help="Also measure the skid factor (robot turns at 0.5, 1, 2, 3 m/s, 0.4 m/s wheel "
+    "difference).",
 )
 @params_option
 @click.option("--json", "as_json", is_flag=True, help="One JSON object.")

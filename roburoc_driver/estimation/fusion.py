@@ -25,7 +25,8 @@ from roburoc_driver.vocabulary import LEFT, RIGHT, Estimate
 class Fusion:
     def __init__(self, params: Params, *, use_imu: bool = True, use_gnss: bool = True) -> None:
         self.r = params.geometry.wheel_radius
-        self.track_eff = params.geometry.track * params.kinematic.skid_factor
+        self.track = params.geometry.track
+        self.skid_at = params.kinematic.skid_at  # skid factor scheduled with speed
         s = params.sensors
         self.gyro_var = s.gyro_noise**2
         self.gnss_var = s.gnss_noise**2
@@ -100,7 +101,7 @@ class Fusion:
         u = (v_left + v_right) / 2
         pitch_mid = snap.inclinometers[1][1]
         imu = self.use_imu and IMU_ID in snap.received
-        omega = snap.imu_yaw_rate if imu else (v_right - v_left) / self.track_eff
+        omega = snap.imu_yaw_rate if imu else (v_right - v_left) / (self.track * self.skid_at(u))
         self._predict(u * math.cos(pitch_mid), omega, dt, imu)
         if self.use_gnss and snap.gnss is not None:
             self._gnss(snap.gnss)

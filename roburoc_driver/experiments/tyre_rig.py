@@ -194,7 +194,12 @@ def tyre_curve(
 
 
 # --- the skid factor the kinematic controller and the odometry take ---------------------------
-SKID_SPEEDS = (0.5, 1.0, 2.0)  # m/s, forward speed of the turn
+SKID_SPEEDS = (
+    0.5,
+    1.0,
+    2.0,
+    3.0,
+)  # m/s, forward speed of the turn (3: the top of the tracking speeds)
 SKID_DIFFERENCE = 0.4  # m/s, right minus left wheel surface speed
 SKID_RUN_S, SKID_AVERAGE_S = 4.0, 2.0
 

@@ -158,8 +158,23 @@ class Kinematic:
     lateral_accel: float
     stop_distance: float
     yaw_rate_max: float
-    skid_factor: float
+    skid_speeds: tuple[float, ...]  # m/s, increasing: where the skid factor was identified
+    skid_factors: tuple[float, ...]  # effective track / track at each of skid_speeds
     heading_gain: float
+    yaw_rate_kp: float  # IMU yaw-rate loop: proportional gain (1)
+    yaw_rate_ki: float  # 1/s, its integral gain
+
+    def skid_at(self, speed: float) -> float:
+        """The skid factor scheduled with |speed|: linear between the identified speeds,
+        held at the end values beyond them."""
+        v, xs, ks = abs(speed), self.skid_speeds, self.skid_factors
+        if v <= xs[0]:
+            return ks[0]
+        for i in range(1, len(xs)):
+            if v <= xs[i]:
+                f = (v - xs[i - 1]) / (xs[i] - xs[i - 1])
+                return ks[i - 1] + f * (ks[i] - ks[i - 1])
+        return ks[-1]
 
 
 @dataclass(frozen=True)
@@ -268,8 +283,22 @@ def _validate(p: Params) -> None:
     for key in ("slip_at_peak", "falloff_slip", "slip_velocity_eps"):
         if not getattr(t, key) > 0:
             raise ConfigError(f"{p.source}: tyre.{key} must be > 0")
+    _validate_kinematic(p)
     if p.physics.truth_decimation < 1:
         raise ConfigError(f"{p.source}: physics.truth_decimation must be >= 1")
+
+
+def _validate_kinematic(p: Params) -> None:
+    k, where = p.kinematic, f"{p.source}: [kinematic]"
+    xs, ks = k.skid_speeds, k.skid_factors
+    if not xs or len(xs) != len(ks):
+        raise ConfigError(f"{where}: skid_speeds and skid_factors need the same length >= 1")
+    if any(b <= a for a, b in zip(xs, xs[1:], strict=False)) or xs[0] < 0:
+        raise ConfigError(f"{where}: skid_speeds must be >= 0 and increasing")
+    if not all(f > 0 for f in ks):
+        raise ConfigError(f"{where}: skid_factors must be > 0")
+    if not (k.yaw_rate_kp >= 0 and k.yaw_rate_ki >= 0):
+        raise ConfigError(f"{where}: yaw_rate_kp and yaw_rate_ki must be >= 0")
 
 
 def default_params_path() -> Path:
