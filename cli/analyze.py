@@ -14,7 +14,8 @@ from cli.sweeps import cluster_spec, run_cli_sweep, sweep_dir, sweep_options
 def analyze() -> None:
     """Experiments judged by ground truth or the quasi-static model: `tracking` (controllers
     x speeds), `traction` (ellipses and sigma over a step), `step` (one crossing) and
-    `clearance` (largest step against mu) and `tyre` (the emulator's tyre curve on a rig)."""
+    `clearance` (largest step against mu), `tyre` (the emulator's tyre curve on a rig) and
+    `tune` (a controller's gains on the training paths)."""
 
 
 @analyze.command("tracking")
@@ -176,6 +177,10 @@ def _register() -> None:
     from cli.analyze_tyre import tyre
 
     analyze.add_command(tyre)
+
+    from cli.analyze_tune import tune
+
+    analyze.add_command(tune)
 
 
 _register()

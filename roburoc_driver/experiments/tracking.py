@@ -8,7 +8,7 @@ from pathlib import Path as FsPath
 from roburoc_driver.experiments.simrun import SimSetup, choose_bus, simulate
 from roburoc_driver.experiments.sweep import Trial
 from roburoc_driver.loop import RunConfig
-from roburoc_driver.model.params import load_params
+from roburoc_driver.model.params import Params, load_params
 from roburoc_driver.model.terrain import parse_scene
 from roburoc_driver.planning.paths import parse_path
 
@@ -23,9 +23,11 @@ def tracking_trial(
     speed: float,
     run_dir: str,
     bus: str | None = None,
+    overrides: dict[str, dict[str, float]] | None = None,
 ) -> Trial:
-    """One run as a sweep trial (``analyze tracking``)."""
-    inputs = {
+    """One run as a sweep trial (``analyze tracking``, ``analyze tune``); ``overrides``
+    replaces parameter values in the driver ({section: {key: value}})."""
+    inputs: dict = {
         "params_file": params_file,
         "scene": scene,
         "path_spec": path_spec,
@@ -34,6 +36,8 @@ def tracking_trial(
     }
     if bus:
         inputs["bus"] = bus
+    if overrides:
+        inputs["overrides"] = overrides
     return Trial(TRACKING_FN, inputs, run_dir)
 
 
@@ -45,9 +49,11 @@ def tracking_run(
     speed: float,
     run_dir: str,
     bus: str | None = None,
+    overrides: dict[str, dict[str, float]] | None = None,
 ) -> dict:
-    """One lockstep run on a sweep worker (its own emulator child on a free loopback port)."""
-    params = load_params(params_file)
+    """One lockstep run on a sweep worker (its own emulator child on a free loopback port).
+    ``overrides`` reach the driver only: the emulator child reads ``params_file`` as is."""
+    params = apply_overrides(load_params(params_file), overrides or {})
     path = parse_path(path_spec)
     duration = 3.0 * path.length / speed + 10.0
     terrain = parse_scene(scene, params.physics.ground_mu)
@@ -56,17 +62,47 @@ def tracking_run(
     d.mkdir(parents=True, exist_ok=True)
     setup = SimSetup(params, params_file, scene, cfg, choose_bus(bus), d)
     result, s = simulate(setup, progress=lambda m: None)
-    completed = bool(result.completed and not result.safe_stops and s["goal_distance_m"] < 0.5)
+    reached_end = bool(result.completed and not result.safe_stops)
+    completed = bool(reached_end and s["goal_distance_m"] < 0.5)
     return {
         "controller": controller,
+        "path": path_spec,
         "speed": speed,
         "lateral_error_rms_m": s["lateral_error_rms_m"],
         "lateral_error_max_m": s["lateral_error_max_m"],
         "heading_error_rms_rad": s["heading_error_rms_rad"],
         "torque_total_variation": s["torque_total_variation"],
         "completed": completed,
+        "reached_end": reached_end,  # the planner's end without a safe stop (goal not judged)
+        "goal_distance_m": s["goal_distance_m"],
         "safe_stops": s["safe_stop_reasons"],
         "ticks": s["ticks"],
         "missing_tpdo_ticks": s["missing_tpdo_ticks"],  # > 0: lockstep waited out a tick
         "run_dir": str(d),
     }
+
+
+def apply_overrides(params: Params, overrides: dict[str, dict[str, float]]) -> Params:
+    """``params`` with some values replaced: ``{"kinematic": {"lookahead": 0.6}}`` in a
+    dataclass section, ``{"sliding_mode": {...}}`` in a later capability's table."""
+    import dataclasses
+
+    from roburoc_driver.errors import ConfigError
+
+    for section, values in overrides.items():
+        if section in {f.name for f in dataclasses.fields(params)} - {"extra", "source"}:
+            current = getattr(params, section)
+            unknown = set(values) - {f.name for f in dataclasses.fields(current)}
+            if unknown:
+                raise ConfigError(f"override [{section}]: unknown key(s) {sorted(unknown)}")
+            params = dataclasses.replace(
+                params, **{section: dataclasses.replace(current, **values)}
+            )
+        else:
+            table = dict(params.extra.get(section) or {})
+            unknown = set(values) - set(table)
+            if unknown:
+                raise ConfigError(f"override [{section}]: unknown key(s) {sorted(unknown)}")
+            table.update(values)
+            params = dataclasses.replace(params, extra={**params.extra, section: table})
+    return params

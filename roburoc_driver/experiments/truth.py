@@ -11,7 +11,7 @@ import numpy as np
 from roburoc_driver.logs.truth import Truth, load_truth
 from roburoc_driver.planning.paths import Path
 
-__all__ = ["Truth", "load_truth", "project_all", "tracking_metrics"]
+__all__ = ["Truth", "load_truth", "project_all", "torque_total_variation", "tracking_metrics"]
 
 
 @numba.njit(cache=True)
@@ -100,8 +100,21 @@ def tracking_metrics(truth: Truth, path: Path) -> dict[str, float]:
         out["lateral_error_rms_m"] = float(np.sqrt(np.mean(lat_a**2)))
         out["lateral_error_max_m"] = float(lat_a.max())
         out["heading_error_rms_rad"] = float(np.sqrt(np.mean(np.square(head))))
-    if len(truth.t) > 1:
-        # Chattering: total variation of the applied wheel torques per second, per wheel.
-        tv = np.abs(np.diff(truth.wheel_torques, axis=0)).sum()
-        out["torque_total_variation"] = float(tv / 6 / (truth.t[-1] - truth.t[0]))
+    out["torque_total_variation"] = torque_total_variation(truth.t, truth.wheel_torques)
     return out
+
+
+def torque_total_variation(t: np.ndarray, torques: np.ndarray) -> float:
+    """Chattering, N m/s per wheel: the total variation sum |tau[k+1] - tau[k]| of the
+    applied motor torques over the run, divided by the wheels and the duration.
+
+    ``torques`` are the truth log's ``wheel_torques`` (n, wheels): the torque each emulated
+    drive applies to its wheel joint after its current-loop lag (``nodes/drive.py``
+    ``DriveFirmware.torque``, the value its TPDO reports as actual torque 0x6077), sampled at the
+    truth rate (250 Hz) whatever the drive's mode.  A torque-mode controller's target and a
+    velocity-mode controller's drive PI output both arrive there, so the figure compares the
+    two; the commanded setpoints (torque vs wheel rate) would not."""
+    a = np.asarray(torques, dtype=float)
+    if len(t) < 2 or t[-1] <= t[0]:
+        return math.nan
+    return float(np.abs(np.diff(a, axis=0)).sum() / a.shape[1] / (t[-1] - t[0]))
