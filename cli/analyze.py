@@ -20,7 +20,21 @@ def analyze() -> None:
 
 @analyze.command("tracking")
 @click.option("--scene", required=True, metavar="SPEC", help="Scene (see `roburoc sim --help`).")
-@click.option("--path", "path_spec", required=True, metavar="SPEC", help="Path to follow.")
+@click.option(
+    "--path",
+    "path_specs",
+    multiple=True,
+    metavar="SPEC",
+    help="Path to follow; repeat for several. Default with --set: that set's paths.",
+)
+@click.option(
+    "--set",
+    "path_set",
+    type=click.Choice(["training", "held-out", "both"]),
+    default=None,
+    help="The tuning's paths (docs/tuning.md): training (line, circle, lane change), "
+    "held-out (sine, figure eight, used by no tuning) or both.",
+)
 @click.option(
     "--speed", "speeds", required=True, metavar="LIST", help="Cruise speeds, m/s: 2,3,4 or 2:4:1."
 )
@@ -49,7 +63,8 @@ def analyze() -> None:
 @handle_errors
 def tracking(
     scene: str,
-    path_spec: str,
+    path_specs: tuple[str, ...],
+    path_set: str | None,
     speeds: str,
     controllers: str,
     params_file: str | None,
@@ -61,20 +76,29 @@ def tracking(
     out: str | None,
     bus: str | None,
 ) -> None:
-    """Each controller at each speed in lockstep on the same scene and path; lateral and
-    heading error, torque total variation (chattering) and completion from ground truth; a
-    PNG overlays the true paths. Trials run on Dask (see README, "Sweeps")."""
+    """Each controller at each speed on each path in lockstep on the same scene; lateral and
+    heading error, chattering (total variation of the applied motor torque, N m/s per
+    wheel, the same figure for torque- and velocity-mode controllers) and completion from
+    ground truth; each row's `set` says whether its path is a training path of
+    `analyze tune` or held out. A PNG overlays the true paths. Trials run on Dask (see
+    README, "Sweeps")."""
     from roburoc_driver.control.registry import check_controller
     from roburoc_driver.errors import ConfigError, RoburocError
     from roburoc_driver.experiments.sweep import single
     from roburoc_driver.experiments.tracking import tracking_trial
+    from roburoc_driver.experiments.tuning import HELD_OUT, TRAINING_PATHS
     from roburoc_driver.model.params import load_params
     from roburoc_driver.model.terrain import parse_scene
     from roburoc_driver.planning.paths import parse_path
 
     params = load_params(params_file)
     parse_scene(scene, params.physics.ground_mu)
-    path = parse_path(path_spec)
+    chosen = {"training": TRAINING_PATHS, "held-out": HELD_OUT, "both": TRAINING_PATHS + HELD_OUT}
+    specs = list(path_specs) + list(chosen.get(path_set or "", ()))
+    if not specs:
+        raise ConfigError("give --path SPEC (repeatable) or --set training|held-out|both")
+    specs = list(dict.fromkeys(specs))
+    paths = {p: parse_path(p) for p in specs}
     speed_list = parse_list(speeds, "--speed")
     vmax = params.drive.max_speed * params.geometry.wheel_radius
     if any(not 0 < v <= vmax for v in speed_list):
@@ -91,8 +115,13 @@ def tracking(
             raise ConfigError("--bus runs one trial at a time here: not with --scheduler")
         spec = type(spec)(1)  # one named bus: runs in parallel would hear each other's nodes
     base = sweep_dir(out, resume, "tracking-")
+
+    def run_name(i: int, c: str, v: float) -> str:
+        return f"{c}-{v:g}" if len(specs) == 1 else f"p{i}-{c}-{v:g}"
+
     chains = [
-        single(tracking_trial(params_file, scene, path_spec, c, v, str(base / f"{c}-{v:g}"), bus))
+        single(tracking_trial(params_file, scene, p, c, v, str(base / run_name(i, c, v)), bus))
+        for i, p in enumerate(specs)
         for c in names
         for v in speed_list
     ]
@@ -105,8 +134,12 @@ def tracking(
         else {**r["inputs"], "error": r["error"], "worker": r.get("worker")}
         for r in outcome.results
     ]
-    rows.sort(key=lambda r: (names.index(r["controller"]), r["speed"]))
-    _plot([r for r in rows if "error" not in r], path, base / "tracking.png", scene)
+    for r in rows:
+        p = r.get("path") or r.get("path_spec")
+        r["path"] = p
+        r["set"] = "training" if p in TRAINING_PATHS else "held-out"
+    rows.sort(key=lambda r: (specs.index(r["path"]), names.index(r["controller"]), r["speed"]))
+    _plot([r for r in rows if "error" not in r], paths, base / "tracking.png", scene)
     if as_json:
         print_json(rows)
     else:
@@ -116,23 +149,25 @@ def tracking(
 
 
 def _table(rows: list[dict], base: FsPath) -> None:
+    width = max([len(r["path"]) for r in rows] + [4])
     click.echo(
-        f"{'controller':<14} {'speed':>5} {'lat rms m':>9} {'lat max m':>9} "
-        f"{'head rms':>8} {'torque TV':>9} completed"
+        f"{'set':<8} {'path':<{width}} {'controller':<14} {'speed':>5} {'lat rms m':>9} "
+        f"{'lat max m':>9} {'head rms':>8} {'torque TV':>9} completed"
     )
     for r in rows:
+        lead = f"{r['set']:<8} {r['path']:<{width}} {r['controller']:<14} {r['speed']:>5g}"
         if "error" in r:
-            click.echo(f"{r['controller']:<14} {r['speed']:>5g} error: {r['error']}")
+            click.echo(f"{lead} error: {r['error']}")
             continue
         click.echo(
-            f"{r['controller']:<14} {r['speed']:>5g} {r['lateral_error_rms_m']:>9.3f} "
+            f"{lead} {r['lateral_error_rms_m']:>9.3f} "
             f"{r['lateral_error_max_m']:>9.3f} {r['heading_error_rms_rad']:>8.3f} "
             f"{r['torque_total_variation']:>9.1f} {r['completed']}"
         )
     click.echo(f"runs and tracking.png in {base}")
 
 
-def _plot(rows: list[dict], path: object, out: FsPath, scene: str) -> None:
+def _plot(rows: list[dict], paths: dict, out: FsPath, scene: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -141,23 +176,26 @@ def _plot(rows: list[dict], path: object, out: FsPath, scene: str) -> None:
     from roburoc_driver.experiments.truth import load_truth
     from roburoc_driver.model.terrain import parse_scene
 
-    fig, ax = plt.subplots(figsize=(12, 5))
+    fig, axes = plt.subplots(len(paths), 1, figsize=(12, 5 * len(paths)), squeeze=False)
     sc = parse_scene(scene)
-    if sc.patch_mu is not None:
-        ax.axvspan(
-            sc.patch_x,
-            sc.patch_x + sc.patch_length,
-            color="0.9",
-            label=f"mu = {sc.patch_mu:g} patch",
-        )
-    ax.plot(path.xy[:, 0], path.xy[:, 1], "k--", lw=1.5, label="path")
-    for r in rows:
-        tr = load_truth(FsPath(r["run_dir"]) / "emulator.mcap")
-        ax.plot(tr.x, tr.y, lw=1, label=f"{r['controller']} {r['speed']:g} m/s")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m, scale exaggerated)")
-    ax.set_title(f"true paths (ground truth) on {scene}", fontsize=9)
-    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    for ax, (spec, path) in zip(axes[:, 0], paths.items(), strict=True):
+        if sc.patch_mu is not None:
+            ax.axvspan(
+                sc.patch_x,
+                sc.patch_x + sc.patch_length,
+                color="0.9",
+                label=f"mu = {sc.patch_mu:g} patch",
+            )
+        ax.plot(path.xy[:, 0], path.xy[:, 1], "k--", lw=1.5, label="path")
+        for r in rows:
+            if r["path"] != spec:
+                continue
+            tr = load_truth(FsPath(r["run_dir"]) / "emulator.mcap")
+            ax.plot(tr.x, tr.y, lw=1, label=f"{r['controller']} {r['speed']:g} m/s")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m, scale exaggerated)")
+        ax.set_title(f"true paths (ground truth): {spec} on {scene}", fontsize=9)
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     fig.tight_layout()
     fig.savefig(out, dpi=120)
     plt.close(fig)
