@@ -86,18 +86,13 @@ def tracking(
     from roburoc_driver.errors import ConfigError, RoburocError
     from roburoc_driver.experiments.sweep import single
     from roburoc_driver.experiments.tracking import tracking_trial
-    from roburoc_driver.experiments.tuning import HELD_OUT, TRAINING_PATHS
     from roburoc_driver.model.params import load_params
     from roburoc_driver.model.terrain import parse_scene
     from roburoc_driver.planning.paths import parse_path
 
     params = load_params(params_file)
     parse_scene(scene, params.physics.ground_mu)
-    chosen = {"training": TRAINING_PATHS, "held-out": HELD_OUT, "both": TRAINING_PATHS + HELD_OUT}
-    specs = list(path_specs) + list(chosen.get(path_set or "", ()))
-    if not specs:
-        raise ConfigError("give --path SPEC (repeatable) or --set training|held-out|both")
-    specs = list(dict.fromkeys(specs))
+    specs = _path_specs(path_specs, path_set)
     paths = {p: parse_path(p) for p in specs}
     speed_list = parse_list(speeds, "--speed")
     vmax = params.drive.max_speed * params.geometry.wheel_radius
@@ -128,16 +123,7 @@ def tracking(
     outcome = run_cli_sweep(
         chains, base, spec, params_file, resume is not None, as_json, len(chains)
     )
-    rows = [
-        {**r["result"], "worker": r["worker"]}
-        if "result" in r
-        else {**r["inputs"], "error": r["error"], "worker": r.get("worker")}
-        for r in outcome.results
-    ]
-    for r in rows:
-        p = r.get("path") or r.get("path_spec")
-        r["path"] = p
-        r["set"] = "training" if p in TRAINING_PATHS else "held-out"
+    rows = _rows(outcome.results)
     rows.sort(key=lambda r: (specs.index(r["path"]), names.index(r["controller"]), r["speed"]))
     _plot([r for r in rows if "error" not in r], paths, base / "tracking.png", scene)
     if as_json:
@@ -146,6 +132,35 @@ def tracking(
         _table(rows, base)
     if outcome.failed:
         raise RoburocError(f"{outcome.failed} trial(s) failed (rows in {base}/results.jsonl)")
+
+
+def _path_specs(path_specs: tuple[str, ...], path_set: str | None) -> list[str]:
+    """--path values, then the paths of --set (docs/tuning.md), each once."""
+    from roburoc_driver.errors import ConfigError
+    from roburoc_driver.experiments.tuning import HELD_OUT, TRAINING_PATHS
+
+    chosen = {"training": TRAINING_PATHS, "held-out": HELD_OUT, "both": TRAINING_PATHS + HELD_OUT}
+    specs = list(path_specs) + list(chosen.get(path_set or "", ()))
+    if not specs:
+        raise ConfigError("give --path SPEC (repeatable) or --set training|held-out|both")
+    return list(dict.fromkeys(specs))
+
+
+def _rows(results: list[dict]) -> list[dict]:
+    """Sweep rows -> table rows, each with its path and `set`: training if the path is one of
+    `analyze tune`'s training paths, else held-out."""
+    from roburoc_driver.experiments.tuning import TRAINING_PATHS
+
+    rows = [
+        {**r["result"], "worker": r["worker"]}
+        if "result" in r
+        else {**r["inputs"], "error": r["error"], "worker": r.get("worker")}
+        for r in results
+    ]
+    for r in rows:
+        r["path"] = r.get("path") or r.get("path_spec")
+        r["set"] = "training" if r["path"] in TRAINING_PATHS else "held-out"
+    return rows
 
 
 def _table(rows: list[dict], base: FsPath) -> None:
