@@ -46,9 +46,37 @@ def truth_digest(path: Path) -> tuple[int, str]:
     return n, h.hexdigest()
 
 
+# The kinematic controller of 024ba3b (issue 13 added a yaw-rate loop and a skid table):
+# these values make today's controller command exactly what that one did.
+OLD_KINEMATIC = {
+    "lookahead": "0.8",
+    "lookahead_gain": "0.4",
+    "skid_speeds": "[1.0]",
+    "skid_factors": "[2.8]",
+    "yaw_rate_kp": "0.0",
+    "yaw_rate_ki": "0.0",
+}
+
+
+def old_kinematic_params(tmp_path: Path) -> Path:
+    from roburoc_driver.model.params import default_params_path
+
+    lines = []
+    for line in default_params_path().read_text().splitlines():
+        key = line.split("=")[0].strip()
+        if key in OLD_KINEMATIC and not line.startswith("#"):
+            line = f"{key} = {OLD_KINEMATIC[key]}  # the controller of commit 024ba3b"
+        lines.append(line)
+    f = tmp_path / "old-kinematic.toml"
+    f.write_text("\n".join(lines) + "\n")
+    return f
+
+
 def test_the_coulomb_tyre_keeps_the_ground_truth_of_before_bit_for_bit(bus_spec, tmp_path):
-    """A short lockstep run over a low step (face contacts included)."""
+    """A short lockstep run over a low step (face contacts included), driven by the
+    kinematic controller with the values of then."""
     cmd = [sys.executable, "-m", "cli", "sim", "--clock", "lockstep", "--bus", str(bus_spec)]
+    cmd += ["--params", str(old_kinematic_params(tmp_path))]
     cmd += ["--scene", "step:height=0.07,x=1.2,tyre=coulomb", "--path", "line:length=2"]
     cmd += ["--controller", "kinematic", "--speed", "0.5", "--duration", "3"]
     cmd += ["--out", str(tmp_path / "run"), "--json"]
