@@ -143,6 +143,17 @@ def _run_options(fn: Callable[..., Any], scene: str, path: str) -> Callable[...,
             help=controller_help(),
         ),
         click.option(
+            "--crossing",
+            default="auto",
+            show_default=True,
+            metavar="auto|off|NAME[,NAME]",
+            help="Mapped risers along the path (docs/crossing.md): auto hands each crossing "
+            "the ranger sees where the map has it to the [crossing] controllers in order (a "
+            "crossing --controller first, the next one if it stalls) and back to the path "
+            "follower after it; NAME[,NAME] those crossing controllers in that order; off: "
+            "--controller drives throughout and the ranger holds before every echo.",
+        ),
+        click.option(
             "--speed", type=float, default=1.0, show_default=True, help="Cruise speed, m/s."
         ),
         click.option(

@@ -40,6 +40,7 @@ def drive(
     scene: str,
     path_spec: str,
     controller: str,
+    crossing: str,
     speed: float,
     duration: float,
     rate: float,
@@ -60,7 +61,8 @@ def drive(
 
     params = load_params(params_file)
     terrain = parse_scene(scene, params.physics.ground_mu)  # the driver's terrain map
-    cfg = RunConfig(parse_path(path_spec), controller, speed, duration, rate, clock, terrain)
+    path = parse_path(path_spec)
+    cfg = RunConfig(path, controller, speed, duration, rate, clock, terrain, crossing)
     spec = resolve_bus_spec(bus)
     progress = (lambda m: click.echo(m, err=True)) if as_json else click.echo
     server = None

@@ -52,12 +52,21 @@ SIM_PATH = "line:length=8"
     help="Passed to the emulator: silence:node=ID|NAME,at=SECONDS, drop:p=P, "
     "duplicate:p=P, delay:ms=D (realtime only).",
 )
+@click.option(
+    "--map",
+    "map_spec",
+    metavar="SPEC",
+    default=None,
+    help="The driver's terrain map, when it differs from the emulator's --scene (e.g. the "
+    "same stairs 5 cm further: x=2.05, or flat to leave an obstacle off the map).",
+)
 @live_option
 @handle_errors
 def sim(
     scene: str,
     path_spec: str,
     controller: str,
+    crossing: str,
     speed: float,
     duration: float,
     rate: float,
@@ -67,6 +76,7 @@ def sim(
     bus: str | None,
     out: str | None,
     faults: tuple[str, ...],
+    map_spec: str | None,
     live: int | None,
 ) -> None:
     """Run the emulator as a child process and the driver against it over the bus.
@@ -85,13 +95,14 @@ def sim(
 
     # Validate everything before anything is created on disk.
     params = load_params(params_file)
-    terrain = parse_scene(scene, params.physics.ground_mu)
+    parse_scene(scene, params.physics.ground_mu)  # the emulator's, checked here
+    terrain = parse_scene(map_spec or scene, params.physics.ground_mu)  # the driver's map
     path = parse_path(path_spec)
     from firmware_emulator.faults import FrameFault, check_clock
 
     frame_faults = tuple(x for x in (parse_fault(f) for f in faults) if isinstance(x, FrameFault))
     check_clock(frame_faults, clock)
-    cfg = RunConfig(path, controller, speed, duration, rate, clock, terrain)
+    cfg = RunConfig(path, controller, speed, duration, rate, clock, terrain, crossing)
     cfg.validate(params)
     spec = choose_bus(bus)
     run_dir = make_run_dir(out)

@@ -72,7 +72,7 @@ class Tick:
 @dataclass(frozen=True)
 class Event:
     t: float
-    kind: str  # boot, enabled, emcy, safe-stop, obstacle, done
+    kind: str  # boot, enabled, emcy, safe-stop, obstacle, handover, done
     text: str
     node: str | None = None
     say: str | None = None  # the progress line, when there is one
@@ -174,7 +174,11 @@ class Cycle:
     ) -> tuple[CycleState, Output]:
         t = tick.t
         was_held = self.planner.obstacle
-        ref = self.planner.reference(est.x, est.y, t, est.ranges[0])
+        ref = self.planner.reference(est.x, est.y, t, est.ranges[0], est=est)
+        crossing = getattr(self.planner, "crossing", None)
+        if crossing is not None:  # the handovers the planner decided, as events
+            events.extend(Event(t, "handover", n, None, n) for n in crossing.notes)
+            crossing.notes.clear()
         if self.planner.obstacle != was_held:
             text = (
                 f"obstacle {est.ranges[0]:.2f} m ahead: holding"

@@ -20,7 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from roburoc_driver.bus import BusSpec, open_bus
-from roburoc_driver.control.registry import check_controller, make_controller
+from roburoc_driver.control.handover import HandoverController
+from roburoc_driver.control.registry import check_controller, controller_names, make_controller
 from roburoc_driver.cycle import SUPERVISE_AFTER, Cycle, CycleState, Event, Output, Phase, Tick
 from roburoc_driver.devices.proxies import Devices, Snapshot, controlword_for
 from roburoc_driver.errors import ConfigError
@@ -32,6 +33,7 @@ from roburoc_driver.model.params import Params
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.network import Master
 from roburoc_driver.pacing import Slot, make_pacer
+from roburoc_driver.planning.crossing import CrossingPlanner, crossing_config
 from roburoc_driver.planning.paths import Path
 from roburoc_driver.planning.planner import Planner, SpeedProfile
 from roburoc_driver.protocol.budget import measured_load_percent
@@ -40,7 +42,7 @@ from roburoc_driver.protocol.clock import CLOCKS, Clock
 from roburoc_driver.protocol.nodes import DRIVE_IDS
 from roburoc_driver.protocol.schedule import SyncSchedule, sync_counter
 from roburoc_driver.realtime import Realtime, enter_realtime
-from roburoc_driver.vocabulary import DriveMode, Estimate
+from roburoc_driver.vocabulary import Controller, DriveMode, Estimate
 
 
 @dataclass(frozen=True)
@@ -52,10 +54,16 @@ class RunConfig:
     rate_hz: float = 100.0
     clock: str = "realtime"  # what the emulator runs: decides how the loop waits
     scene: Scene | None = None  # the terrain map, for controllers that need the ground
+    # Crossings of the map's risers along the path (planning/crossing.py): "off" (the
+    # controller drives throughout, the ranger holds before every echo), "auto" (the
+    # [crossing] controllers in order, a crossing --controller first) or NAME[,NAME...].
+    crossing: str = "off"
 
     def validate(self, params: Params) -> None:
         """Every option checked before anything opens a bus or writes a file."""
         check_controller(self.controller)
+        if self.crossing != "off":
+            crossing_order(self, params)
         if self.clock not in CLOCKS:
             raise ConfigError(f"unknown clock {self.clock!r}: choose one of {', '.join(CLOCKS)}")
         if not 1.0 <= self.rate_hz <= params.loop.max_rate_hz:
@@ -65,6 +73,47 @@ class RunConfig:
             raise ConfigError(f"--speed must be in (0, {vmax:.2f}] m/s")
         if not self.duration > 0:
             raise ConfigError("--duration must be > 0 s")
+
+
+def crossing_order(cfg: RunConfig, params: Params) -> tuple[str, ...]:
+    """The crossing controllers to try, in order (``cfg.crossing`` is not "off")."""
+    crossers = controller_names(crossing=True)
+    cp, _ = crossing_config(params)
+    if cfg.crossing == "auto":
+        first = (cfg.controller,) if cfg.controller in crossers else ()
+        order = first + tuple(n for n in cp.names() if n not in first)
+    else:
+        order = tuple(n.strip() for n in cfg.crossing.split(",") if n.strip())
+    bad = [n for n in order if n not in crossers]
+    if bad or not order:
+        raise ConfigError(
+            f"--crossing {cfg.crossing!r}: expected off, auto or crossing controllers "
+            f"({', '.join(crossers)}), comma separated"
+        )
+    if cp.follower in crossers or cp.follower not in controller_names():
+        raise ConfigError(
+            f"{params.source}: [crossing] follower {cp.follower!r}: not a path follower"
+        )
+    return order
+
+
+def make_run_controller(
+    cfg: RunConfig, params: Params
+) -> tuple[Controller, CrossingPlanner | None]:
+    """The controller of a run and, when crossings are on and there is a map, the planner's
+    crossing part: the follower (``--controller``, or [crossing] follower when that names a
+    crossing controller) and the crossing controllers in one handover."""
+    if cfg.crossing == "off" or cfg.scene is None:
+        return make_controller(cfg.controller, params, cfg.path, cfg.scene), None
+    order = crossing_order(cfg, params)
+    planner = CrossingPlanner(params, cfg.path, cfg.scene, order)
+    if not planner.risers:  # nothing to cross on this path: the controller as it is
+        return make_controller(cfg.controller, params, cfg.path, cfg.scene), None
+    cp = planner.cp
+    name = cp.follower if cfg.controller in controller_names(crossing=True) else cfg.controller
+    follower = make_controller(name, params, cfg.path, cfg.scene)
+    builders = {n: (lambda n=n: make_controller(n, params, cfg.path, cfg.scene)) for n in order}
+    return HandoverController(follower, builders), planner
 
 
 @dataclass
@@ -143,7 +192,7 @@ class Loop:
         self.p, self.master, self.devices, self.cfg, self.log = params, master, devices, cfg, log
         self.progress = progress
         self.T = 1.0 / cfg.rate_hz
-        self.controller = make_controller(cfg.controller, params, cfg.path, cfg.scene)
+        self.controller, crossing = make_run_controller(cfg, params)
         if hasattr(self.controller, "dt"):
             self.controller.dt = self.T
         self.planner = Planner(
@@ -154,6 +203,7 @@ class Loop:
                 params.kinematic.lateral_accel,
                 params.kinematic.stop_distance,
             ),
+            crossing=crossing,
         )
         self.odometry = Fusion(params)
         self.cycle = Cycle(
@@ -177,6 +227,7 @@ class Loop:
             on_answer.append(devices.on_answer)
         self._syncs = 0  # SYNCs sent by the loop
         self.rt = Realtime()  # run_driver sets what the OS granted
+        self.drive_mode = self.controller.mode  # what the drives were booted in
 
     def _send_command(self, snap: Snapshot, out: Output) -> None:
         with self.master.batch():
@@ -248,6 +299,9 @@ class Loop:
             self._report(out.events)
             if out.finished:
                 break
+            if self.controller.mode is not self.drive_mode and state.phase is Phase.RUN:
+                self.master.set_drive_mode(self.controller.mode.value)  # a handover
+                self.drive_mode = self.controller.mode
             t_send = time.perf_counter()
             self._send_command(tick.snap, out)
             t_log = time.perf_counter()

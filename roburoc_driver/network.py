@@ -428,6 +428,16 @@ class Master:
         for what, var, value in writes:
             self._sdo(spec, f"write {what}", lambda v=var, x=value: setattr(v, "raw", x))
 
+    def set_drive_mode(self, drive_mode: int) -> None:
+        """Every drive's mode of operation (0x6060) by SDO, as at boot: a handover between
+        a velocity-mode and a torque-mode controller (the drives reset their velocity loop)."""
+        for spec in NODES:
+            if spec.device_type == "drive":
+                var = self.remote[spec.node_id].sdo[0x6060]
+                self._sdo(
+                    spec, "write mode of operation", lambda v=var: setattr(v, "raw", drive_mode)
+                )
+
     def stop_nodes(self) -> None:
         """Back to PRE-OPERATIONAL: no more PDOs; drives stop (they leave OPERATIONAL)."""
         with contextlib.suppress(can.CanError):

@@ -60,6 +60,7 @@ class Reference:
     speed: float  # m/s, from the speed profile
     lateral_error: float  # signed, left of the path positive, m
     done: bool = False  # end of the path reached
+    crossing: str | None = None  # the crossing controller the planner hands over to, if any
 
 
 @dataclass(frozen=True)

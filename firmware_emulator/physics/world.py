@@ -28,7 +28,8 @@ import contextlib
 from firmware_emulator.physics.robot import WHEEL_LINKS, robot_urdf
 from firmware_emulator.physics.tyre import SlipTyres, tyre_dynamics, wheel_contacts
 from roburoc_driver.logs.truth import Contact, TruthState
-from roburoc_driver.model.params import Geometry, Params
+from roburoc_driver.model.params import Params
+from roburoc_driver.model.ranger import ranger_offset
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.protocol.modes import PumpMode
 
@@ -36,11 +37,6 @@ from roburoc_driver.protocol.modes import PumpMode
 def _quiet_client() -> BulletClient:
     with quiet_fds():  # pybullet's C code prints banners on connect
         return BulletClient(connection_mode=pybullet.DIRECT)
-
-
-def ranger_offset(g: Geometry) -> float:
-    """Ultrasonic ranger ahead of its module's pitch joint, m (in front of the bumper)."""
-    return g.axle_spacing / 2 + g.wheel_radius + 0.05
 
 
 class World:

@@ -141,6 +141,7 @@ REFERENCE_SCHEMA = obj(
         "speed": NUM,
         "lateral_error": NUM,
         "done": BOOL,
+        "crossing": {"type": ["string", "null"]},
     }
 )
 

@@ -10,8 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from roburoc_driver.planning.crossing import CrossingPlanner
 from roburoc_driver.planning.paths import Path
-from roburoc_driver.vocabulary import Reference
+from roburoc_driver.vocabulary import Estimate, Reference
 
 
 @dataclass(frozen=True)
@@ -43,8 +44,15 @@ class SpeedProfile:
 class Planner:
     """Turns the estimate into the reference the controllers follow."""
 
-    def __init__(self, path: Path, profile: SpeedProfile, goal_tolerance: float = 0.02) -> None:
+    def __init__(
+        self,
+        path: Path,
+        profile: SpeedProfile,
+        goal_tolerance: float = 0.02,
+        crossing: CrossingPlanner | None = None,
+    ) -> None:
         self.path = path
+        self.crossing = crossing  # the terrain map's risers: crossings instead of holds
         self.profile = profile
         self.goal_tolerance = goal_tolerance
         self.s = 0.0
@@ -61,20 +69,33 @@ class Planner:
         return v
 
     def reference(
-        self, x: float, y: float, t: float | None = None, front_range: float = math.inf
+        self,
+        x: float,
+        y: float,
+        t: float | None = None,
+        front_range: float = math.inf,
+        est: Estimate | None = None,
     ) -> Reference:
         """The reference at the estimated position.  With ``t`` the speed ramps up from
-        standstill at the profile's acceleration (a step would spin the wheels)."""
+        standstill at the profile's acceleration (a step would spin the wheels).  With a
+        crossing planner and the estimate, an echo the map explains as crossable risers is
+        not held: ``Reference.crossing`` names the crossing controller near them."""
         s, lat = self.path.project(x, y, self.s)
         self.s = float(max(self.s, s) if s < self.path.length else s)
         px, py, heading, curvature = self.path.point(self.s)
         done = bool(self.s >= self.path.length - self.goal_tolerance)
         speed = 0.0 if done else self.speed_at(self.s)
         limit = self.profile.obstacle_limit(front_range)
+        crosser = None
+        if self.crossing is not None and est is not None and not done:
+            d = self.crossing.update(est, self.s, front_range, 0.0 if t is None else t)
+            limit = 0.0 if d.hold else (math.inf if d.explained else limit)
+            speed, crosser = min(speed, d.speed_cap), d.crosser
         self.obstacle = limit < self.profile.creep
         speed = 0.0 if self.obstacle else min(speed, limit)
+        crosser = None if self.obstacle else crosser
         if t is not None:
             dt = 0.0 if self._t is None else max(t - self._t, 0.0)
             speed = min(speed, self._speed + self.profile.accel * dt)
             self._t, self._speed = t, speed
-        return Reference(self.s, px, py, heading, curvature, speed, lat, done)
+        return Reference(self.s, px, py, heading, curvature, speed, lat, done, crosser)

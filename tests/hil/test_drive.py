@@ -11,11 +11,11 @@ import time
 import numpy as np
 import pytest
 
-from firmware_emulator.physics.world import ranger_offset
 from roburoc_driver.experiments.truth import load_truth, tracking_metrics
 from roburoc_driver.logs.mcap_log import LogReadResult, read_messages
 from roburoc_driver.loop import RunConfig, run_driver
 from roburoc_driver.model.params import load_params
+from roburoc_driver.model.ranger import ranger_offset
 from roburoc_driver.planning.paths import parse_path
 from roburoc_driver.protocol.budget import load_percent
 

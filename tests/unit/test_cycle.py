@@ -44,7 +44,7 @@ class Planner:
     def __init__(self) -> None:
         self.done = False
 
-    def reference(self, x: float, y: float, t: float, range_ahead: float) -> Reference:
+    def reference(self, x: float, y: float, t: float, range_ahead: float, est=None) -> Reference:
         return Reference(0.0, x, y, 0.0, 0.0, 1.0, 0.0, self.done)
 
 

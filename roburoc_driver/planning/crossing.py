@@ -1,0 +1,275 @@
+"""Stairs and steps along a path: the planner's terrain map decides what the ranger sees.
+
+Each tick the front ranger's echo is compared with the range the map predicts from the
+estimate (``model.ranger``: the same beam the emulator casts).  An echo the map explains
+within ``map_tolerance`` while the map has risers ahead on the path is a crossing, when every
+riser's height is under the clearance (h/r) a crossing controller manages at the map's mu
+there, less ``margin``: the robot slows to ``approach_speed``, the crossing controller takes
+over when the front axle is ``handover_distance`` from the first riser, and the path
+follower takes back when the rear axle is ``release_distance`` past the last one.  An echo
+the map does not explain is an obstacle: held before, as always.
+
+The crossing controllers are tried in the order given (``controllers``); one that stalls
+(the middle axle gains less than ``stall_distance`` in ``stall_time``: item 2's stall) hands
+over to the next one whose clearance admits the risers; when none is left the robot holds.
+Every decision is a note the cycle logs as an event (kind ``handover``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from roburoc_driver.errors import ConfigError
+from roburoc_driver.model.params import Params, build_section, extra_section
+from roburoc_driver.model.ranger import front_ranger_ray, map_range
+from roburoc_driver.model.terrain import Scene
+from roburoc_driver.planning.paths import Path
+from roburoc_driver.vocabulary import Estimate
+
+SAMPLE_DS = 0.01  # m, the map is sampled along the path at this spacing to find risers
+
+
+@dataclass(frozen=True)
+class CrossingParams:
+    """[crossing] in the parameter file (its [crossing.clearance] table apart)."""
+
+    controllers: str  # crossing controllers, comma separated, in order of preference
+    follower: str  # the path follower when --controller names a crossing controller
+    map_tolerance: float  # m, |measured - map-predicted range| of an explained echo
+    min_rise: float  # m, a height jump of the map within SAMPLE_DS counted as a riser
+    margin: float  # h/r taken off the clearance table
+    approach_speed: float  # m/s, from a crossable riser's first echo to the handover
+    handover_distance: float  # m, front axle to the first riser at the handover
+    release_distance: float  # m, rear axle past the last riser at the hand-back
+    group_distance: float  # m, risers closer than this belong to one crossing
+    stall_distance: float  # m, the middle axle gains less than this ...
+    stall_time: float  # s, ... in this long: the crossing controller stalled
+
+    def names(self) -> tuple[str, ...]:
+        return tuple(n.strip() for n in self.controllers.split(",") if n.strip())
+
+
+@dataclass(frozen=True)
+class ClearanceTable:
+    """Largest step h/r each crossing controller climbs, against mu (linear in between,
+    the last value beyond the last mu, nothing below the first)."""
+
+    mu: tuple[float, ...]
+    h_over_r: dict[str, tuple[float, ...]]
+
+    def at(self, controller: str, mu: float) -> float:
+        row = self.h_over_r.get(controller)
+        if row is None:
+            return 0.0
+        return float(np.interp(mu, self.mu, row, left=0.0, right=row[-1]))
+
+
+def crossing_config(params: Params) -> tuple[CrossingParams, ClearanceTable]:
+    section, where = extra_section(params, "crossing")
+    if section is None:
+        raise ConfigError(f"{where}: missing section (stairs and steps along a path)")
+    section = dict(section)
+    table = section.pop("clearance", None)
+    cp = build_section(CrossingParams, section, where)
+    for name in (
+        "map_tolerance",
+        "min_rise",
+        "approach_speed",
+        "handover_distance",
+        "release_distance",
+        "group_distance",
+        "stall_distance",
+        "stall_time",
+    ):
+        if not getattr(cp, name) > 0:
+            raise ConfigError(f"{where}: {name} must be > 0")
+    if not cp.margin >= 0:
+        raise ConfigError(f"{where}: margin must be >= 0")
+    if not cp.names():
+        raise ConfigError(f"{where}: controllers names no crossing controller")
+    if not isinstance(table, dict) or "mu" not in table:
+        raise ConfigError(f"{where}: needs a [crossing.clearance] table with mu = [...]")
+    mu = table["mu"]
+    rows = {k.replace("_", "-"): v for k, v in table.items() if k != "mu"}
+    ok = isinstance(mu, list) and len(mu) > 0 and all(isinstance(v, int | float) for v in mu)
+    if not ok or list(mu) != sorted(mu):
+        raise ConfigError(f"{where}.clearance: mu must be an increasing list of numbers")
+    for name, row in rows.items():
+        good = isinstance(row, list) and all(isinstance(v, int | float) for v in row)
+        if not good or len(row) != len(mu):
+            raise ConfigError(f"{where}.clearance: {name} needs {len(mu)} numbers, one per mu")
+    table_ = ClearanceTable(
+        tuple(float(v) for v in mu), {k: tuple(float(v) for v in r) for k, r in rows.items()}
+    )
+    return cp, table_
+
+
+@dataclass(frozen=True)
+class Riser:
+    s: float  # arc length of the riser on the path, m
+    x: float
+    y: float
+    height: float  # m, positive: up
+
+
+def risers_on_path(scene: Scene, path: Path, s0: float, s1: float, min_rise: float) -> list[Riser]:
+    """The map's upward risers along the path between arc lengths s0 and s1."""
+    s0, s1 = max(s0, 0.0), min(s1, path.length)
+    if s1 <= s0:
+        return []
+    s = np.arange(s0, s1 + SAMPLE_DS, SAMPLE_DS)
+    pts = [path.point(float(v)) for v in s]
+    h = np.array([scene.height(p[0], p[1]) for p in pts])
+    out = []
+    for i in np.nonzero(np.diff(h) >= min_rise)[0]:
+        x, y = pts[i + 1][0], pts[i + 1][1]
+        out.append(Riser(float(s[i + 1]), x, y, float(h[i + 1] - h[i])))
+    return out
+
+
+@dataclass(frozen=True)
+class Window:
+    risers: tuple[Riser, ...]
+    first: float  # s of the first riser
+    last: float  # s of the last riser
+
+
+@dataclass(frozen=True)
+class Decision:
+    explained: bool  # the echo is the map's (no hold for it)
+    speed_cap: float  # m/s
+    crosser: str | None  # the crossing controller driving now, None: the path follower
+    hold: bool = False  # no crossing controller could climb: stand still
+
+
+class CrossingPlanner:
+    """The crossing part of the planner (module docstring); state in the object."""
+
+    def __init__(
+        self,
+        params: Params,
+        path: Path,
+        scene: Scene,
+        order: tuple[str, ...] | None = None,
+    ) -> None:
+        self.p, self.path, self.scene = params, path, scene
+        self.cp, self.table = crossing_config(params)
+        self.order = order if order is not None else self.cp.names()
+        self.window: Window | None = None
+        self.active: str | None = None
+        self.tried: set[str] = set()
+        self.stalled = False
+        self._progress: tuple[float, float] | None = None  # (t, s) of the last gain
+        self.risers = risers_on_path(scene, path, 0.0, path.length, self.cp.min_rise)
+        self.notes: list[str] = []  # drained by the cycle into events
+        self._last_note = ""
+
+    # --- what the map says -----------------------------------------------------------
+    def predicted_range(self, est: Estimate) -> float:
+        """The front ranger's range to the map from the estimated pose."""
+        g, r = self.p.geometry, self.p.geometry.wheel_radius
+        xs = np.linspace(est.x - 0.8 * r, est.x + 0.8 * r, 9)
+        z_mid = max(self.scene.height(float(x), est.y) for x in xs) + r
+        c, s = math.cos(est.yaw), math.sin(est.yaw)
+        origin, d = front_ranger_ray(g, self.p.sensors, 0.0, z_mid, est.pitch[1], est.pitch[0])
+
+        def height(u: float) -> float:  # along the heading from the middle axle
+            return self.scene.height(est.x + u * c, est.y + u * s)
+
+        return map_range(height, origin, d, self.p.sensors.ultrasonic_range)
+
+    def clearance(self, name: str, riser: Riser) -> float:
+        mu = self.scene.mu_at(riser.x, riser.y)
+        return self.table.at(name, mu) - self.cp.margin
+
+    def choose(self, risers: tuple[Riser, ...]) -> str | None:
+        """The first crossing controller not yet tried that clears every riser."""
+        r = self.p.geometry.wheel_radius
+        for name in self.order:
+            if name not in self.tried and all(
+                q.height / r <= self.clearance(name, q) for q in risers
+            ):
+                return name
+        return None
+
+    def _group(self, s: float) -> tuple[Riser, ...]:
+        """The risers from the front axle on, as long as each is within group_distance of
+        the previous one."""
+        ahead = s + self.p.geometry.axle_spacing - self.p.geometry.wheel_radius
+        found = [q for q in self.risers if q.s >= ahead]
+        group: list[Riser] = []
+        for q in found:
+            if group and q.s - group[-1].s > self.cp.group_distance:
+                break
+            group.append(q)
+        return tuple(group)
+
+    # --- the tick --------------------------------------------------------------------
+    def update(self, est: Estimate, s: float, front_range: float, t: float) -> Decision:
+        """The decision at arc length ``s`` (the planner's) for this tick's echo."""
+        if self.stalled:
+            return Decision(False, 0.0, None, hold=True)
+        explained = False
+        if math.isfinite(front_range):
+            predicted = self.predicted_range(est)
+            explained = abs(front_range - predicted) <= self.cp.map_tolerance
+        if self.window is None:
+            if not explained:
+                return Decision(False, math.inf, None)
+            group = self._group(s)
+            if not group:  # the map explains the echo but has no riser: hold as before
+                return Decision(False, math.inf, None)
+            choice = self.choose(group)
+            if choice is None:
+                self._note_once(group, "over the clearance of every crossing controller")
+                return Decision(False, math.inf, None)
+            self.window = Window(group, group[0].s, group[-1].s)
+            self.notes.append(
+                f"crossing planned: {len(group)} riser(s) at s={group[0].s:.2f}..{group[-1].s:.2f}"
+                f" m, highest {max(q.height for q in group):.3f} m, seen at "
+                f"{front_range:.2f} m (map {predicted:.2f} m); {choice} will cross"
+            )
+        return self._in_window(est, s, explained or not math.isfinite(front_range), t)
+
+    def _in_window(self, est: Estimate, s: float, explained: bool, t: float) -> Decision:
+        w, g = self.window, self.p.geometry
+        assert w is not None
+        if self.active is None and s + g.axle_spacing >= w.first - self.cp.handover_distance:
+            self.active = self.choose(w.risers)
+            self._progress = (t, s)
+            self.notes.append(f"handover to {self.active} at s={s:.2f} m")
+        if self.active is not None and s - g.axle_spacing >= w.last + self.cp.release_distance:
+            self.notes.append(f"handover back to the path follower at s={s:.2f} m")
+            self.window, self.active, self.tried, self._progress = None, None, set(), None
+            return Decision(explained, math.inf, None)
+        if self.active is not None and self._stalled(t, s):
+            self.tried.add(self.active)
+            nxt = self.choose(w.risers)
+            if nxt is None:
+                self.notes.append(
+                    f"{self.active} stalled at s={s:.2f} m and no other crossing controller "
+                    "clears the risers: holding"
+                )
+                self.stalled, self.active, self.window = True, None, None
+                return Decision(False, 0.0, None, hold=True)
+            self.notes.append(f"{self.active} stalled at s={s:.2f} m: handover to {nxt}")
+            self.active, self._progress = nxt, (t, s)
+        cap = self.cp.approach_speed
+        return Decision(explained, cap, self.active)
+
+    def _stalled(self, t: float, s: float) -> bool:
+        t0, s0 = self._progress if self._progress is not None else (t, s)
+        if s - s0 >= self.cp.stall_distance:
+            self._progress = (t, s)
+            return False
+        self._progress = (t0, s0)
+        return t - t0 > self.cp.stall_time
+
+    def _note_once(self, group: tuple[Riser, ...], why: str) -> None:
+        text = f"riser(s) of {max(q.height for q in group):.3f} m at s={group[0].s:.2f} m {why}"
+        if text != self._last_note:
+            self.notes.append(text)
+        self._last_note = text
