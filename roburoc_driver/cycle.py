@@ -185,6 +185,8 @@ class Cycle:
                 if self.planner.obstacle
                 else "obstacle cleared: moving on"
             )
+            if getattr(self.planner, "held_by", "obstacle") == "crossing":
+                text = "crossing stalled: holding where the robot is"
             events.append(Event(t, "obstacle", text, None, text))
         cmd = self.controller.step(est, ref)
         if not all(math.isfinite(w) for w in (*cmd.wheels, cmd.pump_target)):

@@ -75,3 +75,22 @@ def map_range(
             return hi
         prev, r = r, r + step
     return math.inf
+
+
+def surface_distance(
+    height: Callable[[float], float], x: float, z: float, reach: float, step: float = 0.01
+) -> float:
+    """Distance from (x, z) to the map's ground within ``reach`` along x: its treads and
+    the vertical faces of its risers (a height jump between samples ``step`` apart);
+    ``inf`` when nothing of the ground is that close."""
+    n = max(int(math.ceil(reach / step)), 1)
+    best, prev = math.inf, None
+    for i in range(-n, n + 1):
+        xi = x + i * step
+        hi = height(xi)
+        best = min(best, math.hypot(xi - x, hi - z))
+        if prev is not None and hi != prev:  # a face at xi from prev to hi
+            zc = min(max(z, min(hi, prev)), max(hi, prev))
+            best = min(best, math.hypot(xi - x, zc - z))
+        prev = hi
+    return best if best <= reach else math.inf

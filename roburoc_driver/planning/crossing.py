@@ -24,7 +24,7 @@ import numpy as np
 
 from roburoc_driver.errors import ConfigError
 from roburoc_driver.model.params import Params, build_section, extra_section
-from roburoc_driver.model.ranger import front_ranger_ray, map_range
+from roburoc_driver.model.ranger import front_ranger_ray, map_range, surface_distance
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.planning.paths import Path
 from roburoc_driver.vocabulary import Estimate
@@ -38,7 +38,7 @@ class CrossingParams:
 
     controllers: str  # crossing controllers, comma separated, in order of preference
     follower: str  # the path follower when --controller names a crossing controller
-    map_tolerance: float  # m, |measured - map-predicted range| of an explained echo
+    map_tolerance: float  # m, echo point to the map's ground for an explained echo
     min_rise: float  # m, a height jump of the map within SAMPLE_DS counted as a riser
     margin: float  # h/r taken off the clearance table
     approach_speed: float  # m/s, from a crossable riser's first echo to the handover
@@ -168,18 +168,32 @@ class CrossingPlanner:
         self._last_note = ""
 
     # --- what the map says -----------------------------------------------------------
-    def predicted_range(self, est: Estimate) -> float:
-        """The front ranger's range to the map from the estimated pose."""
+    def _beam(self, est: Estimate):
+        """The front ranger's beam from the estimated pose, in (u, z): u along the heading
+        from the middle axle; and the map's height along u."""
         g, r = self.p.geometry, self.p.geometry.wheel_radius
         xs = np.linspace(est.x - 0.8 * r, est.x + 0.8 * r, 9)
         z_mid = max(self.scene.height(float(x), est.y) for x in xs) + r
         c, s = math.cos(est.yaw), math.sin(est.yaw)
         origin, d = front_ranger_ray(g, self.p.sensors, 0.0, z_mid, est.pitch[1], est.pitch[0])
 
-        def height(u: float) -> float:  # along the heading from the middle axle
+        def height(u: float) -> float:
             return self.scene.height(est.x + u * c, est.y + u * s)
 
+        return origin, d, height
+
+    def predicted_range(self, est: Estimate) -> float:
+        """The front ranger's range to the map from the estimated pose."""
+        origin, d, height = self._beam(est)
         return map_range(height, origin, d, self.p.sensors.ultrasonic_range)
+
+    def explains(self, est: Estimate, front_range: float) -> bool:
+        """The map has ground (a tread or a riser's face) within ``map_tolerance`` of where
+        the echo is, seen from the estimated pose.  Not the predicted range alone: a beam
+        grazing a riser's edge jumps to the next riser for a centimetre of offset."""
+        (ox, oz), (dx, dz), height = self._beam(est)
+        px, pz = ox + front_range * dx, oz + front_range * dz
+        return surface_distance(height, px, pz, self.cp.map_tolerance) <= self.cp.map_tolerance
 
     def clearance(self, name: str, riser: Riser) -> float:
         mu = self.scene.mu_at(riser.x, riser.y)
@@ -212,10 +226,7 @@ class CrossingPlanner:
         """The decision at arc length ``s`` (the planner's) for this tick's echo."""
         if self.stalled:
             return Decision(False, 0.0, None, hold=True)
-        explained = False
-        if math.isfinite(front_range):
-            predicted = self.predicted_range(est)
-            explained = abs(front_range - predicted) <= self.cp.map_tolerance
+        explained = math.isfinite(front_range) and self.explains(est, front_range)
         if self.window is None:
             if not explained:
                 return Decision(False, math.inf, None)
@@ -230,7 +241,7 @@ class CrossingPlanner:
             self.notes.append(
                 f"crossing planned: {len(group)} riser(s) at s={group[0].s:.2f}..{group[-1].s:.2f}"
                 f" m, highest {max(q.height for q in group):.3f} m, seen at "
-                f"{front_range:.2f} m (map {predicted:.2f} m); {choice} will cross"
+                f"{front_range:.2f} m (map {self.predicted_range(est):.2f} m); {choice} will cross"
             )
         return self._in_window(est, s, explained or not math.isfinite(front_range), t)
 

@@ -60,6 +60,7 @@ class Planner:
         self._t: float | None = None
         self._table = profile.table(path)
         self.obstacle = False  # the front ranger is holding the robot
+        self.held_by = "obstacle"  # or "crossing": no crossing controller could climb
 
     def speed_at(self, s: float) -> float:
         remaining = self.path.length - s
@@ -90,6 +91,7 @@ class Planner:
         if self.crossing is not None and est is not None and not done:
             d = self.crossing.update(est, self.s, front_range, 0.0 if t is None else t)
             limit = 0.0 if d.hold else (math.inf if d.explained else limit)
+            self.held_by = "crossing" if d.hold else "obstacle"
             speed, crosser = min(speed, d.speed_cap), d.crosser
         self.obstacle = limit < self.profile.creep
         speed = 0.0 if self.obstacle else min(speed, limit)
