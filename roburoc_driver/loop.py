@@ -33,7 +33,7 @@ from roburoc_driver.model.params import Params
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.network import Master
 from roburoc_driver.pacing import Slot, make_pacer
-from roburoc_driver.planning.crossing import CrossingPlanner, crossing_config
+from roburoc_driver.planning.crossing import CrossingPlanner, crosser_params, crossing_config
 from roburoc_driver.planning.paths import Path
 from roburoc_driver.planning.planner import Planner, SpeedProfile
 from roburoc_driver.protocol.budget import measured_load_percent
@@ -112,7 +112,8 @@ def make_run_controller(
     cp = planner.cp
     name = cp.follower if cfg.controller in controller_names(crossing=True) else cfg.controller
     follower = make_controller(name, params, cfg.path, cfg.scene)
-    builders = {n: (lambda n=n: make_controller(n, params, cfg.path, cfg.scene)) for n in order}
+    fast = crosser_params(params, cp)
+    builders = {n: (lambda n=n: make_controller(n, fast, cfg.path, cfg.scene)) for n in order}
     return HandoverController(follower, builders), planner
 
 

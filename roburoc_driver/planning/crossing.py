@@ -17,6 +17,7 @@ Every decision is a note the cycle logs as an event (kind ``handover``).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -42,6 +43,8 @@ class CrossingParams:
     min_rise: float  # m, a height jump of the map within SAMPLE_DS counted as a riser
     margin: float  # h/r taken off the clearance table
     approach_speed: float  # m/s, from a crossable riser's first echo to the handover
+    crossing_speed: float  # m/s, the crossing controllers' own speed along a path
+    crossing_accel: float  # m/s^2, their ramp to it
     handover_distance: float  # m, front axle to the first riser at the handover
     release_distance: float  # m, rear axle past the last riser at the hand-back
     group_distance: float  # m, risers closer than this belong to one crossing
@@ -67,6 +70,14 @@ class ClearanceTable:
         return float(np.interp(mu, self.mu, row, left=0.0, right=row[-1]))
 
 
+def crosser_params(params: Params, cp: CrossingParams) -> Params:
+    """The parameters the crossing controllers of a path run get: their [obstacle] speed
+    and ramp are [crossing]'s (the step experiments keep [obstacle]'s own)."""
+    section, _ = extra_section(params, "obstacle")
+    obstacle = {**(section or {}), "speed": cp.crossing_speed, "accel": cp.crossing_accel}
+    return dataclasses.replace(params, extra={**params.extra, "obstacle": obstacle})
+
+
 def crossing_config(params: Params) -> tuple[CrossingParams, ClearanceTable]:
     section, where = extra_section(params, "crossing")
     if section is None:
@@ -78,6 +89,8 @@ def crossing_config(params: Params) -> tuple[CrossingParams, ClearanceTable]:
         "map_tolerance",
         "min_rise",
         "approach_speed",
+        "crossing_speed",
+        "crossing_accel",
         "handover_distance",
         "release_distance",
         "group_distance",

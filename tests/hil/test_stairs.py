@@ -12,17 +12,25 @@ from roburoc_driver.model.ranger import ranger_offset
 from roburoc_driver.model.terrain import parse_scene
 from roburoc_driver.planning.paths import parse_path
 
-# Risers the front ranger sees (the upper ones rise above its tilted beam) and equal-rate
-# climbs with the slip tyres today (docs/crossing.md: 0.15 m and 0.17 m risers it does not).
-STAIRS = "stairs:rise=0.12,run=0.35,steps=5,x=2"
-LAST_RISER = 2.0 + 4 * 0.35
+# The issue's stairs: 0.17 m = 0.73 r risers, 0.30 m runs (half the axle spacing: two or
+# three wheels meet a riser at once); the upper ones rise into the ranger's tilted beam.
+STAIRS = "stairs:rise=0.17,run=0.30,steps=5,x=2"
+LAST_RISER = 2.0 + 4 * 0.30
 
 
-def _run(bus_spec, start_emulator, scene: str, map_spec: str, path: str, duration: float):
+def _run(
+    bus_spec,
+    start_emulator,
+    scene: str,
+    map_spec: str,
+    path: str,
+    duration: float,
+    controller: str = "kinematic",
+):
     emu = start_emulator(bus_spec, "--clock", "lockstep", "--scene", scene)
     cfg = RunConfig(
         parse_path(path),
-        "kinematic",
+        controller,
         speed=0.5,
         duration=duration,
         clock="lockstep",
@@ -35,8 +43,10 @@ def _run(bus_spec, start_emulator, scene: str, map_spec: str, path: str, duratio
 
 
 def test_stairs_mapped_5_cm_off_are_climbed_through_a_handover(bus_spec, start_emulator, tmp_path):
+    """sliding-mode (torque mode) hands the crossing to equal-rate (velocity mode) and takes
+    it back: the drives' mode of operation is switched by SDO twice on the way."""
     mapped = STAIRS.replace("x=2", "x=2.05")
-    result = _run(bus_spec, start_emulator, STAIRS, mapped, "line:length=5", 40.0)
+    result = _run(bus_spec, start_emulator, STAIRS, mapped, "line:length=5", 30.0, "sliding-mode")
     assert not result.safe_stops, result.safe_stops
     texts = [e["text"] for e in result.events if e["kind"] == "handover"]
     assert any(t.startswith("handover to ") for t in texts), texts
