@@ -282,6 +282,15 @@ class Loop:
             if ev.say is not None:
                 self.progress(ev.say)
 
+    def _switch_mode(self, t: float) -> None:
+        """The drives' mode of operation to the controller's, by SDO, before the RPDOs."""
+        t0 = time.perf_counter()
+        self.master.set_drive_mode(self.controller.mode.value)
+        self.drive_mode = self.controller.mode
+        ms = (time.perf_counter() - t0) * 1e3
+        text = f"drives in {self.drive_mode.name} mode (0x6060 by SDO, {ms:.1f} ms)"
+        self._report((Event(t, "handover", text, None, text),))
+
     def run(self) -> RunResult:
         r, pacer = self.result, self.pacer
         state = CycleState()
@@ -301,8 +310,7 @@ class Loop:
             if out.finished:
                 break
             if self.controller.mode is not self.drive_mode and state.phase is Phase.RUN:
-                self.master.set_drive_mode(self.controller.mode.value)  # a handover
-                self.drive_mode = self.controller.mode
+                self._switch_mode(tick.t)  # a handover between velocity and torque mode
             t_send = time.perf_counter()
             self._send_command(tick.snap, out)
             t_log = time.perf_counter()
