@@ -148,3 +148,23 @@ def test_crossing_option_names_crossing_controllers_only(bad):
     cfg = RunConfig(parse_path("line:length=5"), scene=parse_scene(STAIRS), crossing=bad)
     with pytest.raises(ConfigError, match="--crossing"):
         cfg.validate(PARAMS)
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--crossing", "kinematic"],
+        ["--map", "stairs:rise=9"],
+        ["--map", "moon"],
+    ],
+)
+def test_sim_bad_crossing_or_map_is_one_line_and_exit_2(args, tmp_path):
+    from click.testing import CliRunner
+
+    from cli.main import cli
+
+    out = tmp_path / "run"
+    res = CliRunner().invoke(cli, ["sim", "--scene", STAIRS, "--out", str(out), *args])
+    assert res.exit_code == 2, res.output
+    assert len(res.output.strip().splitlines()) == 1
+    assert not out.exists()  # refused before anything was created
