@@ -284,6 +284,11 @@ class CrossingPlanner:
         cap = self.cp.approach_speed
         return Decision(explained, cap, self.active)
 
+    def held(self, t: float, s: float) -> None:
+        """The planner holds the robot for an obstacle: no stall while it stands."""
+        if self._progress is not None:
+            self._progress = (t, s)
+
     def _stalled(self, t: float, s: float) -> bool:
         t0, s0 = self._progress if self._progress is not None else (t, s)
         if s - s0 >= self.cp.stall_distance:

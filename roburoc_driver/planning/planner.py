@@ -96,6 +96,8 @@ class Planner:
         self.obstacle = limit < self.profile.creep
         speed = 0.0 if self.obstacle else min(speed, limit)
         crosser = None if self.obstacle else crosser
+        if self.obstacle and self.crossing is not None:
+            self.crossing.held(0.0 if t is None else t, self.s)
         if t is not None:
             dt = 0.0 if self._t is None else max(t - self._t, 0.0)
             speed = min(speed, self._speed + self.profile.accel * dt)

@@ -168,3 +168,22 @@ def test_sim_bad_crossing_or_map_is_one_line_and_exit_2(args, tmp_path):
     assert res.exit_code == 2, res.output
     assert len(res.output.strip().splitlines()) == 1
     assert not out.exists()  # refused before anything was created
+
+
+def test_no_stall_is_counted_while_an_obstacle_holds_the_robot():
+    path = parse_path("line:length=6")
+    crossing = CrossingPlanner(PARAMS, path, parse_scene(STAIRS), ("equal-rate", "optimal"))
+    planner = Planner(path, SpeedProfile(0.5, 0.8, 2.5, 0.6), crossing=crossing)
+    x, t = 0.0, 0.0
+    while crossing.active is None:  # roll up to the handover
+        est = Estimate(t, x, 0.0, 0.0, 0.3, 0.0)
+        rng = echo(STAIRS, est)
+        planner.reference(x, 0.0, t, rng, est=dataclasses.replace(est, ranges=(rng, math.inf)))
+        x, t = x + 0.05, t + 0.1
+    for _ in range(50):  # 5 s standing before something the map does not have, 0.3 m ahead
+        est = Estimate(t, x, 0.0, 0.0, 0.0, 0.0, ranges=(0.3, math.inf))
+        ref = planner.reference(x, 0.0, t, 0.3, est=est)
+        assert planner.obstacle and ref.speed == 0 and ref.crossing is None
+        t += 0.1
+    assert crossing.active == "equal-rate" and not crossing.stalled
+    assert not any("stalled" in n for n in crossing.notes)
