@@ -79,13 +79,16 @@ def robot_urdf(p: Params) -> str:
         )
         # Bumper plate beyond the wheels and above the highest climbable step: it touches
         # walls and tall obstacles, never the steps the robot is meant to climb.
-        bx = sign * (a + g.wheel_radius + 0.03)
-        geo = f'<origin xyz="0 0 0"/><geometry><box size="0.02 {g.track} 0.2"/></geometry>'
+        # Its lower edge (params Geometry.bumper_cap) caps the clearance.
+        bx = sign * (a + g.wheel_radius + g.bumper_lead)
+        size = f"0.02 {g.track} {g.bumper_plate_height}"
+        geo = f'<origin xyz="0 0 0"/><geometry><box size="{size}"/></geometry>'
+        bz = g.axle_height + g.bumper_centre_height
         parts.append(
             f'<link name="{side}_bumper">{_inertial(0.5, 0.002, 0.002, 0.002)}'
             f"<visual>{geo}</visual><collision>{geo}</collision></link>"
             f'<joint name="{side}_bumper_mount" type="fixed"><parent link="{module}"/>'
-            f'<child link="{side}_bumper"/><origin xyz="{bx} 0 {g.axle_height + 0.15}"/></joint>'
+            f'<child link="{side}_bumper"/><origin xyz="{bx} 0 {bz}"/></joint>'
         )
         tag = "F" if side == "front" else "R"
         parts.append(_wheel(f"wheel_{tag}L", module, p, sign * a, True))

@@ -1,14 +1,14 @@
-"""Step-crossing metrics from ground truth, and the clearance bisection (capability 2).
+"""Step-crossing metrics from ground truth (capability 2).
 
-Pure computation: the emulator runs are made by the CLI (``cli/analyze_step.py``,
-``cli/analyze_clearance.py``), which hands this module a ``Truth`` or a "does it cross at
-height h?" callable.
+Pure computation: the emulator runs are made by ``experiments/step_runs.py`` (``analyze
+step``), which hands this module a ``Truth``; the clearance search over heights is
+``experiments/clearance.py``.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Generator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -198,46 +198,3 @@ def crossing_metrics(
         limiting_event=limiting_event(truth, crossed, target, stops),
         tyre={} if wheel_radius is None else tyre_metrics(truth, wheel_radius, load_threshold),
     )
-
-
-def bisection(lo: float, hi: float, steps: int) -> Generator[float, bool, tuple[float, list]]:
-    """The clearance bisection as a generator: yields the next height to try, is sent whether
-    it was crossed, returns (largest height found crossable, the (height, crossed) trials).
-
-    ``lo`` is taken as crossable (0: flat ground) and tried only when ``hi`` is not; ``hi``
-    is tried first, so a controller crossing everything returns ``hi``.  Crossability need
-    not be monotone in the height (physics decides), so this is the top of the interval the
-    bisection finds.  A sweep drives it one trial at a time (``step_runs.clearance_chain``).
-    """
-    trials: list[tuple[float, bool]] = []
-    ok = bool((yield hi))
-    trials.append((hi, ok))
-    if ok:
-        return hi, trials
-    for _ in range(steps):
-        mid = 0.5 * (lo + hi)
-        ok = bool((yield mid))
-        trials.append((mid, ok))
-        if ok:
-            lo = mid
-        else:
-            hi = mid
-    return lo, trials
-
-
-def bisection_steps(resolution: float, lo: float, hi: float) -> int:
-    """Fewest bisection steps whose final interval (hi - lo) / 2**steps is <= resolution."""
-    return max(1, math.ceil(math.log2((hi - lo) / resolution) - 1e-12))
-
-
-def bisect_clearance(
-    crosses: Callable[[float], bool], lo: float, hi: float, steps: int
-) -> tuple[float, list[tuple[float, bool]]]:
-    """:func:`bisection` driven by a "does it cross at height h?" callable."""
-    gen = bisection(lo, hi, steps)
-    h = next(gen)
-    while True:
-        try:
-            h = gen.send(bool(crosses(h)))
-        except StopIteration as stop:
-            return stop.value

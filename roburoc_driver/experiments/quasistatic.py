@@ -154,3 +154,16 @@ def quasi_static_max_step(
         else:
             hi = mid
     return lo
+
+
+def quasi_static_bounds(params: Params, mu: float) -> dict[str, float]:
+    """The largest clearable step / wheel radius at ``mu``, quasi-statically, with the joint
+    limits: ``passive`` with the pump off (coupled pitch free, in equilibrium on its own) and
+    ``active`` with the pitch joints driven; both within ``joints.pitch_limit`` and the wheel
+    torque limits.  Searched up to 2 r (above any step the outer wheels can reach here)."""
+    return {
+        name: quasi_static_max_step(
+            params, mu, tol=0.01, h_max_over_r=2.0, pitch_passive=passive, check_pitch_limit=True
+        )
+        for name, passive in (("passive", True), ("active", False))
+    }

@@ -1,17 +1,21 @@
 """Step-crossing experiments over lockstep emulator runs: one crossing judged by ground
-truth (``analyze step``) and the clearance bisection per mu (``analyze clearance``)."""
+truth (``analyze step``) and the clearance search per mu (``analyze clearance``,
+``experiments/clearance.py``)."""
 
 from __future__ import annotations
 
 import shutil
+from collections.abc import Generator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path as FsPath
 
-from roburoc_driver.experiments.crossing import bisection, crossing_metrics
+from roburoc_driver.experiments.clearance import clearance_search
+from roburoc_driver.experiments.crossing import crossing_metrics
 from roburoc_driver.experiments.simrun import SimSetup, choose_bus, simulate
 from roburoc_driver.experiments.sweep import Chain, Trial
 from roburoc_driver.experiments.truth import load_truth
 from roburoc_driver.loop import RunConfig
-from roburoc_driver.model.params import load_params
+from roburoc_driver.model.params import Params, load_params
 from roburoc_driver.model.terrain import parse_scene
 from roburoc_driver.planning.paths import parse_path
 
@@ -35,8 +39,9 @@ def _host_stop(stops: list[dict]) -> bool:
     )
 
 
-def step_scene(height: float, mu: float) -> str:
-    return f"step:height={height:.6g},x={STEP_X:g},mu={mu:g}"
+def step_scene(height: float, mu: float, tyre: str | None = None) -> str:
+    tail = f",tyre={tyre}" if tyre else ""
+    return f"step:height={height:.6g},x={STEP_X:g},mu={mu:g}{tail}"
 
 
 def run_crossing(
@@ -46,10 +51,12 @@ def run_crossing(
     controller: str,
     run_dir: str,
     duration: float = CROSSING_DURATION,
+    tyre: str | None = None,
 ) -> dict:
-    """One lockstep crossing with its own emulator child (safe in a worker process)."""
+    """One lockstep crossing with its own emulator child (safe in a worker process);
+    ``tyre``: the scene's tyre model (None: the parameters')."""
     params = load_params(params_file)
-    scene = step_scene(height, mu)
+    scene = step_scene(height, mu, tyre)
     terrain = parse_scene(scene, params.physics.ground_mu)
     cfg = RunConfig(
         parse_path(PATH_SPEC),
@@ -85,6 +92,7 @@ def run_crossing(
         "h_over_r": height / params.geometry.wheel_radius,
         "mu": mu,
         "controller": controller,
+        "tyre": terrain.tyre or params.tyre.model,
         **m.as_dict(),
         "safe_stop_reasons": [s["text"] for s in result.safe_stops],
         "retries": retries,
@@ -93,39 +101,100 @@ def run_crossing(
     }
 
 
-H_MAX_OVER_R = 1.4  # upper end of the bisection, in wheel radii
-
-
 CROSSING_FN = "roburoc_driver.experiments.step_runs:run_crossing"
 
 
 def crossing_trial(
-    params_file: str | None, height: float, mu: float, controller: str, run_dir: str
+    params_file: str | None,
+    height: float,
+    mu: float,
+    controller: str,
+    run_dir: str,
+    tyre: str | None = None,
 ) -> Trial:
-    """One crossing as a sweep trial (``analyze step``, one bisection step)."""
+    """One crossing as a sweep trial (``analyze step``, one clearance-search height)."""
     inputs = {"params_file": params_file, "height": height, "mu": mu, "controller": controller}
+    if tyre is not None:
+        inputs["tyre"] = tyre
     return Trial(CROSSING_FN, inputs, run_dir)
 
 
-def clearance_chain(
-    params_file: str | None, mu: float, controller: str, steps: int, base: str
-) -> Chain:
-    """One controller's bisection at one mu as a sweep chain: each height is one trial (its
-    own emulator), the next height chosen from the last outcome.  Returns the bisection's
-    summary; a trial failed twice ends it with ``h_over_r`` None and the error."""
-    r = load_params(params_file).geometry.wheel_radius
-    runs: list[dict] = []
-    gen = bisection(0.0, H_MAX_OVER_R, steps)
+H_MAX_OVER_R = 1.4  # top of the clearance search, wheel radii (raised to stay above the cap)
+_KEPT = ("h_over_r", "crossed", "limiting_event", "max_x_m", "safe_stop_reasons", "retries")
+
+
+def search_top(params: Params) -> float:
+    """Top of the clearance search (h / r): 1.4, or 0.1 above the bumper cap if that is higher,
+    so the failure at the cap is seen, not assumed."""
+    g = params.geometry
+    return max(H_MAX_OVER_R, g.bumper_cap / g.wheel_radius + 0.1)
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    resolution: float  # h / r
+    checks: int  # grid heights checked either side of the limit
+    base: str  # the sweep's directory
+
+
+def _search(
+    params_file: str | None, mu: float, controller: str, tyre: str, cfg: SearchConfig, guess: dict
+) -> Generator[Trial, dict, dict]:
+    """One clearance search at one mu: each height one trial (its own emulator), the next
+    chosen from the outcomes.  Returns its summary with every trial (its limiting event
+    and run dir); a trial failed twice ends it with ``h_over_r`` None and the error."""
+    params = load_params(params_file)
+    r = params.geometry.wheel_radius
+    cap = params.geometry.bumper_cap / r
+    start = None if guess["h_over_r"] is None else min(guess["h_over_r"], cap)  # the cap stops
+    gen = clearance_search(
+        search_top(params), cfg.resolution, guess=start, checks=cfg.checks, cap=cap
+    )
+    summary = {"mu": mu, "controller": controller, "tyre": tyre, "guess_from": guess["from"]}
+    trials: list[dict] = []
     h = next(gen)
-    summary = {"mu": mu, "controller": controller}
     while True:
-        d = FsPath(base) / f"{controller}-mu{mu:g}-h{h:.4f}"
-        row = yield crossing_trial(params_file, h * r, mu, controller, str(d))
+        d = FsPath(cfg.base) / f"{controller}-{tyre}-mu{mu:g}-h{h:.4f}"
+        row = yield crossing_trial(params_file, h * r, mu, controller, str(d), tyre)
         if "error" in row:
-            return {**summary, "h_over_r": None, "error": row["error"], "runs": runs}
-        runs.append(row["result"])
+            return {**summary, "h_over_r": None, "error": row["error"], "runs": trials}
+        res = row["result"]
+        trials.append(
+            {
+                **{k: res.get(k) for k in _KEPT},
+                "run_dir": res.get("run_dir"),
+                "seconds": row.get("seconds"),
+            }
+        )
         try:
-            h = gen.send(bool(row["result"]["crossed"]))
+            h = gen.send((bool(res["crossed"]), res.get("limiting_event")))
         except StopIteration as stop:
-            best, trials = stop.value
-            return {**summary, "h_over_r": best, "trials": trials, "runs": runs}
+            found = stop.value
+            for t, p in zip(trials, found.probes, strict=True):  # both in the order run
+                t.update(h_over_r=p.h_over_r, phase=p.phase)
+            return {**summary, **found.as_dict(), "runs": trials}
+
+
+def clearance_chain(
+    params_file: str | None,
+    mus: Sequence[float],
+    controller: str,
+    tyre: str,
+    cfg: SearchConfig,
+    bounds: Mapping[float, float],
+    follow: bool,
+) -> Chain:
+    """One controller's clearance searches on one tyre model as a sweep chain, one mu after
+    the other.  Each search starts from ``bounds[mu]`` (the quasi-static bound), or with
+    ``follow`` from the previous mu's limit once there is one.  Returns the summaries."""
+    out: list[dict] = []
+    prev: float | None = None
+    for mu in mus:
+        if follow and prev is not None:
+            guess = {"h_over_r": prev, "from": "previous mu"}
+        else:
+            guess = {"h_over_r": bounds[mu], "from": "quasi-static bound"}
+        found = yield from _search(params_file, mu, controller, tyre, cfg, guess)
+        out.append(found)
+        prev = found["h_over_r"] if found["h_over_r"] is not None else prev
+    return out

@@ -30,6 +30,16 @@ class Geometry:
     module_width: float
     module_height: float
     axle_height: float
+    bumper_lead: float  # plate ahead of the outer wheel's rim, m
+    bumper_centre_height: float  # plate centre above the wheel axle, m
+    bumper_plate_height: float  # plate's vertical extent, m
+
+    @property
+    def bumper_cap(self) -> float:
+        """Height above flat ground of the bumper plate's lower edge, the module level (m):
+        a step higher meets the plate as the outer wheel meets the face (the plate leads the
+        rim by only ``bumper_lead``), so it caps the clearance whatever the traction."""
+        return self.wheel_radius + self.bumper_centre_height - 0.5 * self.bumper_plate_height
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ from roburoc_driver.control.obstacle import (
     OptimalCrossingController,
 )
 from roburoc_driver.control.registry import controller_names, make_controller
-from roburoc_driver.experiments.crossing import bisect_clearance, crossing_metrics, traction_ratios
+from roburoc_driver.experiments.crossing import crossing_metrics, traction_ratios
 from roburoc_driver.experiments.truth import Truth
 from roburoc_driver.model.kinetostatics import (
     PlanarGeometry,
@@ -223,10 +223,3 @@ def test_crossing_metrics_on_a_synthetic_truth():
     assert not short.crossed  # rear wheel never past the edge
     stopped = crossing_metrics(_truth(x, normal, tangential), STEP_X, 0.6, safe_stops=1)
     assert not stopped.crossed
-
-
-def test_bisection_finds_the_threshold():
-    best, trials = bisect_clearance(lambda h: h <= 0.53, 0.0, 1.4, 6)
-    assert best <= 0.53 < best + 1.4 / 2**6
-    assert trials[0] == (1.4, False) and len(trials) == 7
-    assert bisect_clearance(lambda h: True, 0.0, 1.4, 6) == (1.4, [(1.4, True)])
