@@ -159,7 +159,9 @@ def clearance(
         "rows": rows,
         "bumper_cap_h_over_r": cap,
         "resolution_h_over_r": resolution,
-        "bracket": "previous mu" if follow else "quasi-static bound",
+        "bracket": "quasi-static bound, then the previous mu's limit"
+        if follow
+        else "quasi-static bound",
         "trials": sum(len(s["runs"]) for s in searches),
         "searches": searches,
     }
@@ -269,7 +271,7 @@ def _echo(rows: list[dict], names: list[str], detail: dict, base: FsPath) -> Non
         f"h / r to {detail['resolution_h_over_r']:g}; "
         f"bumper cap {detail['bumper_cap_h_over_r']:.3f}"
         f" (^: stopped by the bumper at the cap; *: not monotone, see clearance.json); "
-        f"{detail['trials']} trials, bracket from the {detail['bracket']}"
+        f"{detail['trials']} trials, each search started at the {detail['bracket']}"
     )
     click.echo(f"runs, results.jsonl, clearance.json and clearance.png in {base}")
 

@@ -186,15 +186,17 @@ def clearance_chain(
 ) -> Chain:
     """One controller's clearance searches on one tyre model as a sweep chain, one mu after
     the other.  Each search starts from ``bounds[mu]`` (the quasi-static bound), or with
-    ``follow`` from the previous mu's limit once there is one.  Returns the summaries."""
+    ``follow``, once a mu has a limit, from that limit moved by the bound's change between
+    the two mus (the measured level, the model's trend).  Returns the summaries."""
     out: list[dict] = []
-    prev: float | None = None
+    prev: tuple[float, float] | None = None  # (mu, limit) of the last search that found one
     for mu in mus:
         if follow and prev is not None:
-            guess = {"h_over_r": prev, "from": "previous mu"}
+            start = prev[1] + bounds[mu] - bounds[prev[0]]
+            guess = {"h_over_r": start, "from": "previous mu's limit + bound change"}
         else:
             guess = {"h_over_r": bounds[mu], "from": "quasi-static bound"}
         found = yield from _search(params_file, mu, controller, tyre, cfg, guess)
         out.append(found)
-        prev = found["h_over_r"] if found["h_over_r"] is not None else prev
+        prev = (mu, found["h_over_r"]) if found["h_over_r"] is not None else prev
     return out

@@ -126,7 +126,7 @@ def _fake_chain_rows(chain, crosses):
             return stop.value, runs
 
 
-def test_a_following_chain_starts_each_mu_at_the_previous_limit(tmp_path):
+def test_a_following_chain_starts_each_mu_at_the_previous_limit_moved_by_the_bound(tmp_path):
     from roburoc_driver.experiments.step_runs import SearchConfig, clearance_chain
 
     def crosses(mu: float, h: float):
@@ -137,7 +137,9 @@ def test_a_following_chain_starts_each_mu_at_the_previous_limit(tmp_path):
     found, runs = _fake_chain_rows(
         clearance_chain(None, mus, "optimal", "slip", cfg, dict.fromkeys(mus, 0.3), True), crosses
     )
-    assert [s["guess_from"] for s in found] == ["quasi-static bound", "previous mu", "previous mu"]
+    assert [s["guess_from"] for s in found] == ["quasi-static bound"] + [
+        "previous mu's limit + bound change"
+    ] * 2
     assert [s["h_over_r"] for s in found] == pytest.approx([0.7, 0.74, 0.8])
     assert all(
         t["limiting_event"] in (None, "stall") and t["phase"] for s in found for t in s["runs"]
@@ -147,3 +149,9 @@ def test_a_following_chain_starts_each_mu_at_the_previous_limit(tmp_path):
         clearance_chain(None, [0.5], "optimal", "slip", cfg, {0.5: 0.3}, False), crosses
     )
     assert len(alone[0]["runs"]) > len(found[1]["runs"])  # the previous limit was the better guess
+    trend = {0.4: 0.3, 0.5: 0.36, 0.6: 0.4}  # the bound rises as the limit does
+    moved, _ = _fake_chain_rows(
+        clearance_chain(None, mus, "optimal", "slip", cfg, trend, True), crosses
+    )
+    assert [s["guess_h_over_r"] for s in moved[1:]] == pytest.approx([0.76, 0.78])
+    assert [s["h_over_r"] for s in moved] == pytest.approx([0.7, 0.74, 0.8])
