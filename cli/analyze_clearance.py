@@ -283,17 +283,18 @@ def _plot(rows: list[dict], names: list[str], tyres: list[str], cap: float, out:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(
-        1, len(tyres), figsize=(6.5 * len(tyres), 4.5), sharey=True, squeeze=False
+        1, len(tyres), figsize=(6.5 * len(tyres), 5.0), sharey=True, squeeze=False
     )
     for ax, tyre in zip(axes[0], tyres, strict=True):
         part = [r for r in rows if r["tyre"] == tyre]
         mu = [r["mu"] for r in part]
-        for c, marker in zip(names, "os^dv<>", strict=False):
+        for i, (c, marker) in enumerate(zip(names, "os^dv<>", strict=False)):
+            color = f"C{i}"  # the same controller the same colour on every panel
             h = [math.nan if r[_col(c)] is None else r[_col(c)] for r in part]
-            (line,) = ax.plot(mu, h, marker + "-", label=f"{c} (emulator)")
+            ax.plot(mu, h, marker + "-", color=color, label=f"{c} (emulator)")
             for r, y in zip(part, h, strict=True):
                 if c in r["capped_controllers"]:
-                    ax.plot(r["mu"], y, marker, mfc="white", mec=line.get_color(), ms=10)
+                    ax.plot(r["mu"], y, marker, mfc="white", mec=color, ms=10)
                 if r["monotone"][c] is False:
                     ax.plot(r["mu"], y, "x", color="red", ms=10)
         ax.plot(mu, [r["bounds"]["passive"] for r in part], "k--", label="quasi-static, passive")
@@ -314,8 +315,10 @@ def _plot(rows: list[dict], names: list[str], tyres: list[str], cap: float, out:
         ax.set_title(f"tyre={tyre}")
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("largest step crossed / wheel radius")
-    axes[0][-1].legend(fontsize=8, title="hollow: at the cap; x: not monotone", title_fontsize=7)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8, frameon=False)
+    fig.text(0.99, 0.01, "hollow: at the cap; red x: not monotone", ha="right", fontsize=7)
     fig.suptitle("step clearance against friction")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
     fig.savefig(out, dpi=120)
     plt.close(fig)

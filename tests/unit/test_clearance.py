@@ -155,3 +155,64 @@ def test_a_following_chain_starts_each_mu_at_the_previous_limit_moved_by_the_bou
     )
     assert [s["guess_h_over_r"] for s in moved[1:]] == pytest.approx([0.76, 0.78])
     assert [s["h_over_r"] for s in moved] == pytest.approx([0.7, 0.74, 0.8])
+
+
+def _summary(tyre: str, mu: float, controller: str, h: float, capped: bool) -> dict:
+    return {
+        "tyre": tyre,
+        "mu": mu,
+        "controller": controller,
+        "h_over_r": h,
+        "capped": capped,
+        "limited_by": "bumper" if capped else "stall",
+        "monotone": True,
+        "runs": [],
+    }
+
+
+def test_rows_mark_a_mu_capped_only_when_every_controller_stops_at_the_cap(tmp_path):
+    from cli.analyze_clearance import _plot, _rows
+
+    names = ["optimal", "equal-rate"]
+    searches = [
+        _summary("slip", 0.6, "optimal", 0.9, False),
+        _summary("slip", 0.6, "equal-rate", 0.7, False),
+        _summary("slip", 0.9, "optimal", 1.2, True),
+        _summary("slip", 0.9, "equal-rate", 1.2, True),
+        _summary("coulomb", 0.6, "optimal", 1.2, True),
+        _summary("coulomb", 0.6, "equal-rate", 1.0, False),
+        _summary("coulomb", 0.9, "optimal", 1.2, True),
+        _summary("coulomb", 0.9, "equal-rate", 1.2, True),
+    ]
+    bounds = {m: {"passive": 0.8, "active": 1.3} for m in (0.6, 0.9)}
+    rows = _rows(searches, names, ["slip", "coulomb"], [0.6, 0.9], bounds)
+    assert [(r["tyre"], r["mu"], r["capped"]) for r in rows] == [
+        ("slip", 0.6, False),
+        ("slip", 0.9, True),
+        ("coulomb", 0.6, False),
+        ("coulomb", 0.9, True),
+    ]
+    assert rows[2]["capped_controllers"] == ["optimal"]
+    assert {"optimal_h_over_r", "equal_rate_h_over_r", "bounds"} <= set(rows[0])
+    assert "optimal_active_h_over_r" not in rows[0]  # a column per controller asked for
+    _plot(rows, names, ["slip", "coulomb"], 1.214, tmp_path / "c.png")
+    assert (tmp_path / "c.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--controllers", "optimal,nonesuch"], "not one: 'nonesuch'"),
+        (["--controllers", "kinematic"], "the registry's crossing controllers"),
+        (["--tyre", "slip,ice"], "--tyre: a list of slip, coulomb"),
+        (["--checks", "9"], "--checks must be in"),
+    ],
+)
+def test_bad_clearance_options_give_one_line_and_exit_2(args, message):
+    from click.testing import CliRunner
+
+    from cli.analyze import analyze
+
+    r = CliRunner().invoke(analyze, ["clearance", "--mu", "0.5", *args])
+    assert r.exit_code == 2
+    assert message in r.output and "Traceback" not in r.output
