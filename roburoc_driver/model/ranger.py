@@ -19,8 +19,9 @@ from roburoc_driver.model.params import Geometry, Sensors
 
 
 def ranger_offset(g: Geometry) -> float:
-    """Ultrasonic ranger ahead of its module's pitch joint, m (in front of the bumper)."""
-    return g.axle_spacing / 2 + g.wheel_radius + 0.05
+    """Ultrasonic ranger ahead of its module's pitch joint, m: just in front of the bumper
+    plate (its lead beyond the rim plus its 0.02 m thickness, ``robot_urdf``)."""
+    return g.axle_spacing / 2 + g.wheel_radius + g.bumper_lead + 0.02
 
 
 def _axis(pitch: float) -> tuple[float, float]:
