@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path as FsPath
 
 from roburoc_driver.experiments.clearance import clearance_search
-from roburoc_driver.experiments.crossing import crossing_metrics
+from roburoc_driver.experiments.crossing import PAST_MARGIN_M, crossing_metrics
 from roburoc_driver.experiments.simrun import SimSetup, choose_bus, simulate
 from roburoc_driver.experiments.sweep import Chain, Trial
 from roburoc_driver.experiments.truth import load_truth
@@ -20,7 +20,10 @@ from roburoc_driver.model.terrain import parse_scene
 from roburoc_driver.planning.paths import parse_path
 
 STEP_X = 2.0  # m, the step edge; the robot's middle axle starts at x = 0
-PATH_SPEC = "line:length=5"
+# The path ends 0.4 m past the crossing's target (middle axle at STEP_X + axle spacing +
+# PAST_MARGIN_M, ~2.65 m): the run ends once that is reached (0.15 m of braking at 0.3 m/s
+# is inside it), not 2.3 m of flat later, which took 40 % of a crossed trial's time.
+PATH_END_PAST_TARGET_M = 0.4
 CROSSING_SPEED = 0.3  # m/s, what the planner is given (the controllers hold their own speed)
 # Sim seconds: 0.3 m/s reaches the target (x ~ 2.65 m) in ~10 s; a stuck robot is given up.
 CROSSING_DURATION = 20.0
@@ -37,6 +40,11 @@ def _host_stop(stops: list[dict]) -> bool:
     return bool(stops) and all(
         s["kind"] in ("silent-node", "nmt-state") or "0x8130" in s["text"] for s in stops
     )
+
+
+def crossing_path_spec(params: Params) -> str:
+    end = STEP_X + params.geometry.axle_spacing + PAST_MARGIN_M + PATH_END_PAST_TARGET_M
+    return f"line:length={end:.4g}"
 
 
 def step_scene(height: float, mu: float, tyre: str | None = None) -> str:
@@ -59,7 +67,7 @@ def run_crossing(
     scene = step_scene(height, mu, tyre)
     terrain = parse_scene(scene, params.physics.ground_mu)
     cfg = RunConfig(
-        parse_path(PATH_SPEC),
+        parse_path(crossing_path_spec(params)),
         controller,
         CROSSING_SPEED,
         duration,
