@@ -160,6 +160,14 @@ def _run_options(fn: Callable[..., Any], scene: str, path: str) -> Callable[...,
             help="Control loop rate, Hz (1-500).",
         ),
         click.option(
+            "--configuration",
+            type=click.Choice(("auto", "six", "four")),
+            default="auto",
+            show_default=True,
+            help="Wheels on the ground: auto (the planner chooses along the path, "
+            "docs/configuration.md), six (pump passive) or four (middle module lifted).",
+        ),
+        click.option(
             "--json", "as_json", is_flag=True, help="Print one JSON object instead of text."
         ),
     ]

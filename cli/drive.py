@@ -43,6 +43,7 @@ def drive(
     speed: float,
     duration: float,
     rate: float,
+    configuration: str,
     as_json: bool,
     clock: str,
     log_path: str | None,
@@ -60,7 +61,9 @@ def drive(
 
     params = load_params(params_file)
     terrain = parse_scene(scene, params.physics.ground_mu)  # the driver's terrain map
-    cfg = RunConfig(parse_path(path_spec), controller, speed, duration, rate, clock, terrain)
+    cfg = RunConfig(
+        parse_path(path_spec), controller, speed, duration, rate, clock, terrain, configuration
+    )
     spec = resolve_bus_spec(bus)
     progress = (lambda m: click.echo(m, err=True)) if as_json else click.echo
     server = None

@@ -61,6 +61,7 @@ def sim(
     speed: float,
     duration: float,
     rate: float,
+    configuration: str,
     as_json: bool,
     params_file: str | None,
     clock: str,
@@ -91,7 +92,7 @@ def sim(
 
     frame_faults = tuple(x for x in (parse_fault(f) for f in faults) if isinstance(x, FrameFault))
     check_clock(frame_faults, clock)
-    cfg = RunConfig(path, controller, speed, duration, rate, clock, terrain)
+    cfg = RunConfig(path, controller, speed, duration, rate, clock, terrain, configuration)
     cfg.validate(params)
     spec = choose_bus(bus)
     run_dir = make_run_dir(out)

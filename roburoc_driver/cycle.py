@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 from roburoc_driver import safety
+from roburoc_driver.control.reconfiguration import ConfigurationControl, pump_facts
 from roburoc_driver.devices.proxies import Snapshot
 from roburoc_driver.errors import NetworkError
 from roburoc_driver.estimation.fusion import Fusion
@@ -103,8 +104,10 @@ class Cycle:
         path_spec: str,
         duration: float,
         comm_emcy_limit: tuple[int, float] = (40, 1.0),
+        configuration: ConfigurationControl | None = None,
     ) -> None:
         self.estimator, self.planner, self.controller = estimator, planner, controller
+        self.configuration = configuration  # six/four wheels; None: the pump stays passive
         self.comm_emcy_limit = comm_emcy_limit  # (count, window s): params.bus
         self.controller_name, self.path_spec, self.duration = controller_name, path_spec, duration
 
@@ -182,7 +185,17 @@ class Cycle:
                 else "obstacle cleared: moving on"
             )
             events.append(Event(t, "obstacle", text, None, text))
+        conf = self.configuration
+        if conf is not None:
+            snap = tick.snap
+            pump = pump_facts(snap.pump_mode, snap.pump_pitch, tick.silent, tick.emcy)
+            ref = conf.before(t, est, ref, pump)
         cmd = self.controller.step(est, ref)
+        if conf is not None:
+            cmd = conf.after(cmd, est)
+            events += [
+                Event(te, "configuration", text, None, text) for te, text in conf.take_events()
+            ]
         if not all(math.isfinite(w) for w in (*cmd.wheels, cmd.pump_target)):
             text = f"controller {self.controller_name} produced a non-finite command {cmd.wheels}"
             events.append(Event(t, "safe-stop", text, None, f"SAFE STOP: {text}", "controller"))

@@ -20,7 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from roburoc_driver.bus import BusSpec, open_bus
-from roburoc_driver.control.registry import check_controller, make_controller
+from roburoc_driver.control.reconfiguration import ConfigurationControl
+from roburoc_driver.control.registry import check_controller, is_crossing, make_controller
 from roburoc_driver.cycle import SUPERVISE_AFTER, Cycle, CycleState, Event, Output, Phase, Tick
 from roburoc_driver.devices.proxies import Devices, Snapshot, controlword_for
 from roburoc_driver.errors import ConfigError
@@ -32,6 +33,7 @@ from roburoc_driver.model.params import Params
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.network import Master
 from roburoc_driver.pacing import Slot, make_pacer
+from roburoc_driver.planning.configuration import check_configuration
 from roburoc_driver.planning.paths import Path
 from roburoc_driver.planning.planner import Planner, SpeedProfile
 from roburoc_driver.protocol.budget import measured_load_percent
@@ -52,10 +54,16 @@ class RunConfig:
     rate_hz: float = 100.0
     clock: str = "realtime"  # what the emulator runs: decides how the loop waits
     scene: Scene | None = None  # the terrain map, for controllers that need the ground
+    configuration: str = "auto"  # six, four or auto (the planner chooses): --configuration
 
     def validate(self, params: Params) -> None:
         """Every option checked before anything opens a bus or writes a file."""
         check_controller(self.controller)
+        check_configuration(self.configuration)
+        if self.configuration == "four" and is_crossing(self.controller):
+            raise ConfigError(
+                f"--configuration four: the crossing controller {self.controller} owns the pump"
+            )
         if self.clock not in CLOCKS:
             raise ConfigError(f"unknown clock {self.clock!r}: choose one of {', '.join(CLOCKS)}")
         if not 1.0 <= self.rate_hz <= params.loop.max_rate_hz:
@@ -164,6 +172,10 @@ class Loop:
             path_spec=cfg.path.spec,
             duration=cfg.duration,
             comm_emcy_limit=(params.bus.comm_emcy_limit, params.bus.comm_emcy_window_s),
+            # a crossing controller owns the pump: no switching beside it
+            configuration=None
+            if is_crossing(cfg.controller)
+            else ConfigurationControl.build(params, cfg.path, cfg.scene, cfg.configuration),
         )
         self.pacer = make_pacer(cfg.clock, self.T)
         self.result = RunResult()

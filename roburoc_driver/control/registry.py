@@ -88,6 +88,11 @@ def check_controller(name: str) -> str:
     return name
 
 
+def is_crossing(name: str) -> bool:
+    """A step-crossing controller: it owns the pump while it drives."""
+    return _BY_NAME[check_controller(name)].crossing
+
+
 def controller_help() -> str:
     """``--controller`` help: every name with its one-line summary."""
     return "; ".join(f"{c.name} ({c.summary})" for c in CONTROLLERS) + "."

@@ -100,20 +100,22 @@ class Stairs(Flat):
 
 @dataclass(frozen=True)
 class SineGround(Flat):
-    """Flat up to ``x0``, then ``amplitude * sin(2 pi (x - x0) / wavelength)``."""
+    """Flat up to ``x0``, then ``amplitude * sin(2 pi (x - x0) / wavelength)`` for
+    ``length`` metres, then flat again."""
 
     heightfield: ClassVar[bool] = True
     amplitude: float
     wavelength: float
     x0: float
+    length: float = math.inf
 
     def height(self, x: float, y: float = 0.0) -> float:
-        if x < self.x0:
+        if not self.x0 <= x <= self.x0 + self.length:
             return 0.0
         return self.amplitude * math.sin(2 * math.pi * (x - self.x0) / self.wavelength)
 
     def slope(self, x: float, y: float = 0.0) -> float:
-        if x < self.x0:
+        if not self.x0 <= x <= self.x0 + self.length:
             return 0.0
         w = self.wavelength
         return self.amplitude * 2 * math.pi / w * math.cos(2 * math.pi * (x - self.x0) / w)
@@ -131,7 +133,7 @@ def _stairs(v: Callable[[str], float]) -> Ground:
 
 
 def _sine(v: Callable[[str], float]) -> Ground:
-    return SineGround(v("amplitude"), v("wavelength"), v("x"))
+    return SineGround(v("amplitude"), v("wavelength"), v("x"), v("length"))
 
 
 # Scene kinds: the keys each accepts beyond the friction keys, with their defaults, and how
@@ -140,7 +142,7 @@ SCENES: dict[str, dict[str, float]] = {
     "flat": {},
     "step": {"height": 0.15, "x": 2.0},
     "stairs": {"rise": 0.12, "run": 0.35, "steps": 3, "x": 2.0},
-    "sine-ground": {"amplitude": 0.05, "wavelength": 3.0, "x": 1.0},
+    "sine-ground": {"amplitude": 0.05, "wavelength": 3.0, "x": 1.0, "length": 1000.0},
     "friction": {},
 }
 _GROUNDS: dict[str, Callable[[Callable[[str], float]], Ground]] = {
@@ -246,6 +248,7 @@ def scene_from_mapping(name: str, items: dict[str, object], default_mu: float = 
         "steps": (1, 50),
         "amplitude": (0.0, 0.5),
         "wavelength": (0.2, 100.0),
+        "length": (0.1, 1000.0),
     }
     for key, (lo, hi) in checks.items():
         if key in values and not lo <= values[key] <= hi:

@@ -1,5 +1,6 @@
 """Paths: ``line:length=L``, ``circle:radius=R``, ``sine:amplitude=A,wavelength=L,length=D``,
-``figure8:radius=R``, ``lane-change:offset=W,length=L,transition=T`` or a CSV file of
+``figure8:radius=R``, ``mixed:length=L,radius=R`` (a line of L, then that figure-eight),
+``lane-change:offset=W,length=L,transition=T`` or a CSV file of
 ``x,y`` waypoints.  Waypoints are smoothed by a cubic spline (continuous curvature); every
 path is resampled to a fine polyline with arc length, heading and curvature, and a pose is
 projected onto it.  Every path starts at the origin heading +x, where the robot starts.
@@ -23,6 +24,7 @@ PATH_KINDS = {
     "sine": {"amplitude": 1.0, "wavelength": 10.0, "length": 12.0},
     "figure8": {"radius": 4.0},
     "lane-change": {"offset": 3.5, "length": 20.0, "transition": 8.0},
+    "mixed": {"length": 13.0, "radius": 1.5},
 }
 STEP = 0.02  # m between resampled points
 MAX_COORD = 1e4  # m: a CSV waypoint farther than this from the origin is refused
@@ -129,15 +131,18 @@ def parse_path(spec: str) -> Path:
                 raise ConfigError(f"bad path {spec!r}: |radius| must be in [0.5, 500] m")
             a = np.linspace(0.0, 2 * math.pi, max(int(abs(r) * 2 * math.pi / STEP), 64))
             return _from_xy(spec, np.column_stack([r * np.sin(a), r * (1 - np.cos(a))]))
-        if kind == "figure8":
+        if kind in ("figure8", "mixed"):
             r = v["radius"]
             if not 1.0 <= r <= 500:
                 raise ConfigError(f"bad path {spec!r}: radius must be in [1, 500] m")
-            t = np.linspace(0.0, 2 * math.pi, max(int(8 * r / STEP), 200))
-            # Lemniscate of Gerono, rotated so that it leaves the origin along +x.
-            x, y = r * np.sin(t), r * np.sin(t) * np.cos(t)
-            c = math.cos(-math.pi / 4)
-            return _from_xy(spec, np.column_stack([c * x + c * y, c * y - c * x]))
+            pts = _figure8(r)
+            if kind == "mixed":  # issue 13's mixed course: a straight, then the figure-eight
+                if not 0.1 <= v["length"] <= 1000:
+                    raise ConfigError(f"bad path {spec!r}: length must be in [0.1, 1000] m")
+                x = np.linspace(0.0, v["length"], max(int(v["length"] / STEP), 50))
+                line = np.column_stack([x, np.zeros_like(x)])
+                pts = np.vstack([line, pts[1:] + (v["length"], 0.0)])
+            return _from_xy(spec, pts)
         if kind == "lane-change":
             w, length, tr = v["offset"], v["length"], v["transition"]
             if not (abs(w) <= 50 and tr >= 1.0 and tr + 0.2 <= length <= 1000):
@@ -167,6 +172,15 @@ def parse_path(spec: str) -> Path:
     if p.suffix.lower() == ".csv" or p.is_file():
         return _from_csv(p)
     raise ConfigError(f"bad path {spec!r}: expected line:, circle:, sine: or a CSV file of x,y")
+
+
+def _figure8(r: float) -> np.ndarray:
+    """Lemniscate of Gerono of half-width ``r``, rotated so that it leaves the origin
+    along +x."""
+    t = np.linspace(0.0, 2 * math.pi, max(int(8 * r / STEP), 200))
+    x, y = r * np.sin(t), r * np.sin(t) * np.cos(t)
+    c = math.cos(-math.pi / 4)
+    return np.column_stack([c * x + c * y, c * y - c * x])
 
 
 def _from_csv(p: FsPath) -> Path:
