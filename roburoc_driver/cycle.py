@@ -188,7 +188,9 @@ class Cycle:
         conf = self.configuration
         if conf is not None:
             snap = tick.snap
-            pump = pump_facts(snap.pump_mode, snap.pump_pitch, tick.silent, tick.emcy)
+            pump = pump_facts(
+                snap.pump_mode, snap.pump_pitch, tick.silent, tick.emcy, snap.received
+            )
             ref = conf.before(t, est, ref, pump)
         cmd = self.controller.step(est, ref)
         if conf is not None:

@@ -57,6 +57,7 @@ class PumpFacts:
     mode: int  # PumpMode value the pump reports
     angles: tuple[float, float]  # front, rear pitch joint, rad
     fault: str | None = None  # silent node or EMCY, as text
+    fresh: bool = True  # its status TPDO arrived this tick
 
 
 class Reconfigurer:
@@ -78,6 +79,7 @@ class Reconfigurer:
         self._v: float | None = None  # speed limit in force, m/s (None: none)
         self._mode_bad_since: float | None = None
         self._track_bad_since: float | None = None
+        self._stale_since: float | None = None
         self._ramp = 0.0  # where the pump's rate-limited target is, rad
         self._t: float | None = None
 
@@ -188,6 +190,12 @@ class Reconfigurer:
         if self.stage is Stage.SIX:
             return None
         front, rear = pump.angles
+        if not pump.fresh:
+            self._stale_since = t if self._stale_since is None else self._stale_since
+            if t - self._stale_since > c.mode_time:
+                return f"no pump status for {t - self._stale_since:.2f} s"
+            return None  # the rest would judge an old status
+        self._stale_since = None
         if self.pump_mode.value != pump.mode:
             self._mode_bad_since = t if self._mode_bad_since is None else self._mode_bad_since
             if t - self._mode_bad_since > c.mode_time:
@@ -222,6 +230,7 @@ def pump_facts(
     angles: tuple[float, float],
     silent: tuple[int, ...],
     emcy: tuple[tuple[int, int], ...],
+    received: frozenset[int] = frozenset({PUMP_ID}),
 ) -> PumpFacts:
     """The pump's facts from the tick: a silent pump or its EMCY is a fault."""
     fault = None
@@ -230,7 +239,7 @@ def pump_facts(
     for node, code in emcy:
         if node == PUMP_ID:
             fault = f"pump EMCY 0x{code:04X}"
-    return PumpFacts(mode, angles, fault)
+    return PumpFacts(mode, angles, fault, PUMP_ID in received)
 
 
 class ConfigurationControl:

@@ -80,17 +80,19 @@ class ConfigurationPlanner:
         self.path, self.c, self.mode = path, c, check_configuration(mode)
         self.reasons = ground_reasons(path, scene, c)
         self.ok = np.array([not r for r in self.reasons])
-        self.current = Choice(mode == "four", f"--configuration {mode}")
+        self.current = Choice(mode == "four", f"--configuration {mode}: start on six wheels")
         self._switched_at: float | None = None
 
     def _index(self, s: float) -> int:
         return int(np.clip(np.searchsorted(self.path.s, s), 0, len(self.path.s) - 1))
 
     def _stretch(self, i: int) -> float:
-        """Length of four-wheel ground from point ``i`` on."""
+        """Length of four-wheel ground from point ``i`` on (infinite when it lasts to the
+        path's end: no switch back is needed there)."""
         bad = np.flatnonzero(~self.ok[i:])
-        end = i + int(bad[0]) if len(bad) else len(self.ok) - 1
-        return float(self.path.s[end] - self.path.s[i])
+        if not len(bad):
+            return float("inf")
+        return float(self.path.s[i + int(bad[0])] - self.path.s[i])
 
     def wanted(self, s: float) -> Choice:
         """The choice for the ground from ``s`` over the lookahead, without hysteresis."""
@@ -105,7 +107,8 @@ class ConfigurationPlanner:
         stretch = self._stretch(i)
         if stretch < self.c.four_min_stretch:
             return Choice(False, f"only {stretch:.1f} m of straight, even, firm ground ahead")
-        return Choice(True, f"{stretch:.1f} m of straight, even, firm ground ahead")
+        what = "the rest of the path" if stretch == float("inf") else f"{stretch:.1f} m"
+        return Choice(True, f"{what}: straight, even, firm ground ahead")
 
     def choose(self, s: float) -> Choice:
         want = self.wanted(s)

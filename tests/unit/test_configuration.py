@@ -1,0 +1,207 @@
+"""Six or four wheels: the model's numbers against a hand calculation, the planner's
+hysteresis, the switching supervisor's fallback on faults (issue 13 item 1-2)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+from roburoc_driver.control.reconfiguration import PumpFacts, Reconfigurer, Stage, pump_facts
+from roburoc_driver.errors import ConfigError
+from roburoc_driver.model.configuration import (
+    ConfigurationParams,
+    configuration,
+    configuration_params,
+    four_wheel_pitch,
+)
+from roburoc_driver.model.params import load_params
+from roburoc_driver.model.terrain import parse_scene
+from roburoc_driver.planning.configuration import ConfigurationPlanner
+from roburoc_driver.planning.paths import parse_path
+from roburoc_driver.protocol.modes import PumpMode
+from roburoc_driver.protocol.nodes import PUMP_ID
+from roburoc_driver.vocabulary import Command, DriveMode, Estimate, Reference
+
+P = load_params()
+
+
+def _hand() -> dict[str, float]:
+    """By hand from roburoc6.toml: each outer module (box + two wheels) stands on its own
+    axle (the passive differential transmits no moment along psi, and its box is centred
+    on the axle); the middle module and the four joint links load the middle wheels."""
+    g, m = P.geometry, P.mass
+    g0 = P.physics.gravity
+    outer = (m.module + 2 * m.wheel) * g0  # N per outer module
+    weight = (3 * (m.module + 2 * m.wheel) + 4 * m.joint_link) * g0
+    return {"outer": outer, "weight": weight, "a": g.axle_spacing / 2}
+
+
+def test_six_wheel_loads_and_turning_resistance_match_the_hand_calculation():
+    h = _hand()
+    six = configuration(P, four=False)
+    assert six.loads[0] == pytest.approx(h["outer"] / 2, rel=1e-6)
+    assert six.loads[2] == pytest.approx((h["weight"] - 2 * h["outer"]) / 2, rel=1e-6)
+    # sum N|x| / W: four outer wheels at 2a, the middle ones at 0 -> 0.391 m
+    assert six.turning_resistance == pytest.approx(2 * h["outer"] * 2 * h["a"] / h["weight"])
+    assert six.wheelbase == pytest.approx(4 * h["a"])
+    assert six.tip_lateral == pytest.approx(math.atan2(P.geometry.track / 2, 0.234), rel=1e-6)
+
+
+def test_four_wheel_numbers_match_the_hand_calculation():
+    h, a = _hand(), _hand()["a"]
+    psi = 0.3
+    four = configuration(P, four=True, psi=psi)
+    assert four.loads[2] == four.loads[3] == 0.0
+    assert four.loads[0] == pytest.approx(h["weight"] / 4, rel=1e-6)
+    assert four.middle_clearance == pytest.approx(a * math.sin(psi))
+    assert four.wheelbase == pytest.approx(2 * (a + a * math.cos(psi)))
+    # all the weight on the outer axles at a + a cos(psi): 0.587 m
+    assert four.turning_resistance == pytest.approx(a + a * math.cos(psi), rel=1e-6)
+    # the pump holds what the middle module and joint links add to each outer axle
+    hold = (h["weight"] / 2 - h["outer"]) * a * math.cos(psi)
+    assert four.hold_torque == pytest.approx(hold, rel=1e-6)
+    assert four.hold_torque < P.hydraulics.pump_max_torque
+    # centre of mass raised by the middle module's share of the lift
+    m = P.mass
+    share = (m.module + 2 * m.wheel + 4 * m.joint_link) / (h["weight"] / P.physics.gravity)
+    assert four.com_height == pytest.approx(P.geometry.wheel_radius + share * a * math.sin(psi))
+
+
+def test_four_wheels_turn_worse_and_the_default_pose_is_inside_the_limits():
+    six, four = configuration(P, four=False), configuration(P, four=True)
+    assert four.turning_resistance > 1.4 * six.turning_resistance
+    assert six.turn_index < four.turn_index < 1.0
+    assert four.middle_clearance == pytest.approx(configuration_params(P).four_wheel_clearance)
+    assert 0 < four.psi < P.joints.pitch_limit and four.nose_clearance > 0
+
+
+def test_a_clearance_beyond_the_joint_limit_is_a_config_error():
+    table = {**dataclasses.asdict(ConfigurationParams()), "four_wheel_clearance": 1.0}
+    data = dataclasses.replace(P, extra={**P.extra, "configuration": table})
+    with pytest.raises(ConfigError, match="four_wheel_clearance"):
+        four_wheel_pitch(data)
+
+
+# --- the planner ----------------------------------------------------------------------------
+def _planner(**over) -> ConfigurationPlanner:
+    c = dataclasses.replace(ConfigurationParams(), four_pays="straights", **over)
+    scene = parse_scene("flat:mu=0.8,patch_mu=0.4,patch_x=12,patch_length=0.5")
+    return ConfigurationPlanner(parse_path("line:length=30"), scene, c, "auto")
+
+
+def _switches(planner: ConfigurationPlanner) -> list[tuple[float, bool]]:
+    out, last = [], None
+    for i in range(3000):
+        s = i * 0.01
+        ch = planner.choose(s)
+        if ch.four != last:
+            out.append((s, ch.four))
+            last = ch.four
+    return out
+
+
+def test_planner_four_on_long_firm_straights_six_before_the_low_mu_patch_no_dithering():
+    sw = _switches(_planner())
+    assert [f for _, f in sw] == [True, False, True]
+    # six once fewer than four_min_stretch (6 m) of firm ground remain before the patch
+    assert sw[1][0] == pytest.approx(12 - 6, abs=0.05)
+    assert sw[2][0] > 12.5  # four again only past the patch
+
+
+def test_planner_hysteresis_holds_the_choice_for_hold_distance():
+    sw = _switches(_planner(hold_distance=100.0))
+    assert [f for _, f in sw] == [True, False]  # held six: no switch back within 100 m
+
+
+def test_planner_never_chooses_four_where_it_does_not_pay_or_on_rough_ground():
+    c = ConfigurationParams()  # four_pays = never (the measurement, docs/configuration.md)
+    never = ConfigurationPlanner(parse_path("line:length=30"), parse_scene("flat"), c)
+    assert not any(never.choose(s).four for s in range(30))
+    c = dataclasses.replace(c, four_pays="straights")
+    rough = parse_scene("sine-ground:amplitude=0.05,wavelength=2,x=1,length=10")
+    p = ConfigurationPlanner(parse_path("line:length=30"), rough, c)
+    assert not p.choose(2.0).four and "slope" in p.wanted(2.0).reason
+    assert p.choose(13.0).four
+
+
+# --- the supervisor -------------------------------------------------------------------------
+PSI = 0.2
+
+
+def _sup() -> Reconfigurer:
+    return Reconfigurer(ConfigurationParams(), PSI, P.joints.pitch_limit, 0.8, 0.5)
+
+
+def _est(u: float = 0.0, roll: float = 0.0) -> Estimate:
+    return Estimate(0.0, 0.0, 0.0, 0.0, u, 0.0, roll=(roll, 0.0, 0.0))
+
+
+REF = Reference(0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0)
+
+
+def _to_four(sup: Reconfigurer) -> float:
+    t = 0.0
+    for _ in range(200):
+        ang = sup._ramp
+        sup.step(t, _est(), REF, PumpFacts(sup.pump_mode.value, (ang, -ang)), True, "test")
+        t += 0.01
+        if sup.stage is Stage.FOUR:
+            return t
+    raise AssertionError(f"not four wheels: {sup.stage}")
+
+
+def test_supervisor_switches_only_slowly_and_limits_the_speed_meanwhile():
+    sup = _sup()
+    ref = sup.step(0.0, _est(u=1.0), REF, PumpFacts(0, (0.0, 0.0)), True, "test")
+    assert sup.stage is Stage.SIX and sup.pump_mode is PumpMode.PASSIVE
+    speeds = [
+        sup.step(0.01 * k, _est(u=1.0), REF, PumpFacts(0, (0.0, 0.0)), True, "t").speed
+        for k in range(1, 200)
+    ]
+    assert speeds[0] < ref.speed <= 1.0 and speeds[-1] == pytest.approx(0.15)
+    sup.step(2.0, _est(u=0.1), REF, PumpFacts(0, (0.0, 0.0)), True, "test")
+    assert sup.stage is Stage.LIFTING and sup.pump_mode is PumpMode.ACTIVE
+    assert sup.target == PSI
+
+
+@pytest.mark.parametrize(
+    ("facts", "est", "says"),
+    [
+        (lambda a: PumpFacts(2, (a, -a), fault="pump EMCY 0x5000"), _est(), "EMCY"),
+        (lambda a: PumpFacts(0, (a, -a)), _est(), "reports mode"),  # went passive
+        (lambda a: PumpFacts(2, (a, -a), fresh=False), _est(), "no pump status"),
+        (lambda a: PumpFacts(2, (0.0, 0.0)), _est(), "not following"),  # middle fell
+        (lambda a: PumpFacts(2, (a, 0.0)), _est(), "asymmetric"),
+        (lambda a: PumpFacts(2, (a, -a)), _est(roll=0.4), "tilted"),
+    ],
+)
+def test_supervisor_falls_back_to_six_wheels_on_any_fault_and_stays(facts, est, says):
+    sup = _sup()
+    t = _to_four(sup)
+    for k in range(200):
+        sup.step(t + 0.01 * k, est, REF, facts(PSI), True, "test")
+        if sup.stage is Stage.FAULT:
+            break
+    assert sup.stage is Stage.FAULT and says in sup.events[-1][1]
+    cmd = sup.apply(Command(DriveMode.CSV, (1.0,) * 6), _est())
+    assert cmd.pump_mode is PumpMode.PASSIVE
+    sup.step(t + 5, _est(), REF, PumpFacts(0, (0.0, 0.0)), True, "test")
+    assert sup.stage is Stage.FAULT  # latched: no second try in this run
+
+
+def test_four_wheels_middle_wheels_follow_and_a_crossing_controllers_pump_passes():
+    sup = _sup()
+    _to_four(sup)
+    cmd = sup.apply(Command(DriveMode.CSV, (1.0, 2.0, 9.0, 9.0, 3.0, 4.0)), _est())
+    assert cmd.pump_mode is PumpMode.ACTIVE and cmd.pump_target == PSI
+    assert cmd.wheels[2] == pytest.approx(2.0) and cmd.wheels[3] == pytest.approx(3.0)
+    own = Command(DriveMode.CST, (5.0,) * 6, PumpMode.LOCKED, 0.1)
+    assert sup.apply(own, _est()) is own
+
+
+def test_pump_facts_name_a_silent_pump_and_its_emcy():
+    assert pump_facts(2, (0, 0), (PUMP_ID,), ()).fault == "the pump is silent"
+    assert "0x5000" in pump_facts(2, (0, 0), (), ((PUMP_ID, 0x5000),)).fault
+    assert pump_facts(2, (0, 0), (), ((1, 0x5000),)).fault is None
