@@ -60,7 +60,8 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class Fault:
     """``silence:node=N,at=T``: node N stops sending T s after it became operational;
-    ``overcurrent:node=N,at=T``: drive N trips (CiA 402 FAULT, EMCY 0x2310) at T."""
+    ``overcurrent:node=N,at=T``: drive N trips (CiA 402 FAULT, EMCY 0x2310) at T; the
+    pump trips too (EMCY 0x2310, valves held; it opens them on PASSIVE, cannot drive)."""
 
     kind: str
     node_id: int
@@ -83,8 +84,10 @@ def parse_fault(text: str) -> Fault | FrameFault:
     except ValueError:
         raise ConfigError(f"bad --fault {text!r}: at must be seconds") from None
     node = resolve_node(spec.items["node"])
-    if spec.name == "overcurrent" and node.device_type != "drive":
-        raise ConfigError(f"bad --fault {text!r}: overcurrent needs a drive, not {node.name}")
+    if spec.name == "overcurrent" and node.device_type not in ("drive", "pump"):
+        raise ConfigError(
+            f"bad --fault {text!r}: overcurrent needs a drive or the pump, not {node.name}"
+        )
     return Fault(spec.name, node.node_id, at)
 
 
@@ -275,6 +278,9 @@ class Emulator:
                     if isinstance(node, DriveFirmware) and fault.kind == "overcurrent":
                         node.trip(EMCY_OVERCURRENT)
                         what = "tripped: over-current (FAULT, EMCY 0x2310)"
+                    elif isinstance(node, PumpFirmware) and fault.kind == "overcurrent":
+                        node.trip(EMCY_OVERCURRENT)
+                        what = "pump motor tripped: over-current (valves held, EMCY 0x2310)"
                     else:
                         node.silence()
                         what = "silenced"

@@ -27,7 +27,7 @@ from roburoc_driver.estimation.fusion import Fusion
 from roburoc_driver.network import EMCY_TEXT, describe
 from roburoc_driver.planning.planner import Planner
 from roburoc_driver.protocol.cia402 import State402
-from roburoc_driver.protocol.nodes import DRIVE_IDS
+from roburoc_driver.protocol.nodes import DRIVE_IDS, PUMP_ID
 from roburoc_driver.vocabulary import Command, Controller, Estimate, Reference
 
 ENABLE_DEADLINE_S = 3.0  # drives must be OPERATION ENABLED by then
@@ -120,6 +120,12 @@ class Cycle:
         state, stop = self._supervise(state, tick)
         if stop is not None:
             events.append(stop)  # the phase is STOPPING now: quick stop from this tick on
+            if self.configuration is not None:  # the stop's command sets the pump PASSIVE
+                self.configuration.stopped(t, stop.text)
+                events += [
+                    Event(te, "configuration", x, None, x)
+                    for te, x in self.configuration.take_events()
+                ]
         return _PHASES[state.phase](self, state, tick, est, events)
 
     def _supervise(self, state: CycleState, tick: Tick) -> tuple[CycleState, Event | None]:
@@ -131,11 +137,14 @@ class Cycle:
         limit, window = self.comm_emcy_limit
         times = safety.comm_window(state.comm_emcy, list(tick.emcy), tick.t, window)
         state = dataclasses.replace(state, comm_emcy=times[-(limit + 1) :])
+        emcy = list(tick.emcy)
+        if self.configuration is not None:  # a pump fault: back to six wheels, no stop
+            emcy = [(node, code) for node, code in emcy if node != PUMP_ID]
         reason = safety.check(
             tick.snap,
             list(tick.silent),
             list(tick.not_operational),
-            list(tick.emcy),
+            emcy,
             enabled=state.phase is Phase.RUN,
             comm_emcy=(len(times), limit, window),
         )

@@ -35,7 +35,15 @@ class PumpFirmware(FirmwareNode):
         self.target = 0.0
         self.angles = (0.0, 0.0)
         self.pressure = 0.0
+        self.tripped = False  # pump motor fault: it can no longer drive (--fault overcurrent)
         self._rng = ctx.rng(spec.node_id)
+
+    def trip(self, code: int) -> None:
+        """The pump motor trips: EMCY, valves closed (the pose held); from now on it opens
+        them on PASSIVE but cannot drive (ACTIVE stays LOCKED)."""
+        self.tripped = True
+        self.mode = PumpMode.LOCKED
+        self.emcy(code)
 
     def on_rpdo(self, name: str, record: Record) -> None:
         assert isinstance(record, PumpCommand)
@@ -45,7 +53,7 @@ class PumpFirmware(FirmwareNode):
             self.emcy(0x6320)  # parameter error: unknown mode, keep the current one
             return
         limit = self.params.joints.pitch_limit
-        self.mode = mode
+        self.mode = PumpMode.LOCKED if self.tripped and mode is PumpMode.ACTIVE else mode
         self.target = max(-limit, min(limit, record.pitch_target))
 
     def on_sdo_write(self, index: int, subindex: int, data: bytes) -> None:

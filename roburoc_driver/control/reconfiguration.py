@@ -40,6 +40,8 @@ from roburoc_driver.protocol.nodes import PUMP_ID
 from roburoc_driver.vocabulary import LEFT, RIGHT, Command, DriveMode, Estimate, Reference
 
 MIDDLE = (2, 3)  # ML, MR
+SPREAD_SPEED = 0.1  # m/s, front wheels faster and rear slower while the middle comes down
+SPREAD_UNTIL = 0.005  # rad of coupled pitch: the middle wheels carry their load below ~0.01
 
 
 class Stage(Enum):
@@ -70,8 +72,11 @@ class Reconfigurer:
         pitch_limit: float,
         accel: float,
         pump_rate: float,
+        wheel_radius: float = 0.234,
     ) -> None:
         self.c, self.psi, self.pitch_limit = cfg, psi, pitch_limit
+        self.wheel_radius = wheel_radius
+        self._angles = (0.0, 0.0)  # the pitch joints as last reported
         self.accel, self.pump_rate = accel, pump_rate
         self.stage = Stage.SIX
         self.since = 0.0  # when the stage began, s
@@ -101,7 +106,7 @@ class Reconfigurer:
     ) -> Reference:
         """Supervise, advance the switch, and return the reference with its speed limited."""
         dt = 0.0 if self._t is None else max(t - self._t, 0.0)
-        self._t = t
+        self._t, self._angles = t, pump.angles
         fault = self._fault(t, est, pump)
         if fault is not None:
             self._enter(t, Stage.FAULT, f"fault: {fault}; pump PASSIVE, six wheels")
@@ -127,6 +132,16 @@ class Reconfigurer:
                     err = sum(w[i] for i in outer) / len(outer) - w[mid]
                     lim = c.middle_torque_max
                     wheels[mid] = max(-lim, min(lim, c.middle_torque_gain * err))
+        elif (
+            self.stage in (Stage.LOWERING, Stage.FAULT)
+            and cmd.mode is DriveMode.CSV
+            and abs(self._angles[0]) > SPREAD_UNTIL
+        ):
+            # Down again, the wheelbase grows by 2 l (1 - cos psi): the outer wheels must
+            # roll apart, which velocity-held wheels would not let the middle's weight do.
+            dw = SPREAD_SPEED / self.wheel_radius
+            for i, sign in ((0, 1.0), (1, 1.0), (4, -1.0), (5, -1.0)):
+                wheels[i] += sign * dw
         return dataclasses.replace(
             cmd, wheels=tuple(wheels), pump_mode=self.pump_mode, pump_target=self.target
         )
@@ -262,6 +277,7 @@ class ConfigurationControl:
             params.joints.pitch_limit,
             params.kinematic.accel,
             params.hydraulics.pump_rate_limit,
+            params.geometry.wheel_radius,
         )
         return cls(planner, sup)
 
@@ -271,6 +287,12 @@ class ConfigurationControl:
 
     def after(self, cmd: Command, est: Estimate) -> Command:
         return self.supervisor.apply(cmd, est)
+
+    def stopped(self, t: float, why: str) -> None:
+        """A safe stop: its command sets the pump PASSIVE; say so when that leaves four."""
+        sup = self.supervisor
+        if sup.stage not in (Stage.SIX, Stage.FAULT):
+            sup._enter(t, Stage.FAULT, f"fault: safe stop ({why}); pump PASSIVE, six wheels")
 
     def take_events(self) -> list[tuple[float, str]]:
         out, self.supervisor.events = self.supervisor.events, []
