@@ -14,7 +14,8 @@ from cli.sweeps import cluster_spec, run_cli_sweep, sweep_dir, sweep_options
 def analyze() -> None:
     """Experiments judged by ground truth or the quasi-static model: `tracking` (controllers
     x speeds), `traction` (ellipses and sigma over a step), `step` (one crossing) and
-    `clearance` (largest step against mu) and `tyre` (the emulator's tyre curve on a rig)."""
+    `clearance` (largest step against mu), `tyre` (the emulator's tyre curve on a rig) and
+    `configuration` (six against four wheels against the planner's choice)."""
 
 
 @analyze.command("tracking")
@@ -176,6 +177,10 @@ def _register() -> None:
     from cli.analyze_tyre import tyre
 
     analyze.add_command(tyre)
+
+    from cli.analyze_configuration import configuration
+
+    analyze.add_command(configuration)
 
 
 _register()

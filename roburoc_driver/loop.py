@@ -175,7 +175,9 @@ class Loop:
             # a crossing controller owns the pump: no switching beside it
             configuration=None
             if is_crossing(cfg.controller)
-            else ConfigurationControl.build(params, cfg.path, cfg.scene, cfg.configuration),
+            else ConfigurationControl.build(
+                params, cfg.path, cfg.scene, cfg.configuration, self.controller.mode
+            ),
         )
         self.pacer = make_pacer(cfg.clock, self.T)
         self.result = RunResult()

@@ -28,6 +28,7 @@ from enum import Enum
 
 from roburoc_driver.model.configuration import (
     ConfigurationParams,
+    configuration,
     configuration_params,
     four_wheel_pitch,
 )
@@ -267,13 +268,21 @@ class ConfigurationControl:
 
     @classmethod
     def build(
-        cls, params: Params, path: Path, scene: Scene | None, mode: str
+        cls,
+        params: Params,
+        path: Path,
+        scene: Scene | None,
+        mode: str,
+        drive_mode: DriveMode = DriveMode.CST,
     ) -> ConfigurationControl:
         c = configuration_params(params)
-        planner = ConfigurationPlanner(path, scene, c, mode)
+        psi = four_wheel_pitch(params)
+        half_base = configuration(params, four=True, psi=psi).axle_x[0]
+        torque = drive_mode is DriveMode.CST
+        planner = ConfigurationPlanner(path, scene, c, mode, half_base, torque)
         sup = Reconfigurer(
             c,
-            four_wheel_pitch(params),
+            psi,
             params.joints.pitch_limit,
             params.kinematic.accel,
             params.hydraulics.pump_rate_limit,

@@ -47,7 +47,7 @@ class ConfigurationParams:
     """[configuration] of the parameter file: the four-wheel pose, the switching supervisor
     and the planner's rules (docs/configuration.md gives the source of each default)."""
 
-    four_wheel_clearance: float = 0.06  # m, middle wheel above flat ground in four-wheel mode
+    four_wheel_clearance: float = 0.09  # m, middle wheel above flat ground in four-wheel mode
     switch_speed: float = 0.15  # m/s, speed held while the pump moves (issue: below 0.2)
     max_switch_speed: float = 0.2  # m/s, faster during a switch is a fault
     angle_tolerance: float = 0.03  # rad, joint angle counted as at its target
@@ -62,12 +62,12 @@ class ConfigurationParams:
     middle_torque_max: float = 5.0  # N m
     lookahead: float = 3.0  # m of path the planner judges ahead
     four_max_curvature: float = 0.1  # 1/m: four wheels only where the path is this straight
-    four_min_stretch: float = 6.0  # m: a four-wheel stretch shorter than this is not worth it
-    min_mu: float = 0.6  # below: six wheels (traction)
-    max_roughness: float = 0.02  # m, height range under the lookahead above: six wheels
-    max_slope: float = 0.1  # rad: steeper ground ahead: six wheels
+    four_min_stretch: float = 10.0  # m: a four-wheel stretch shorter than this is not worth it
+    min_mu: float = 0.3  # below: six wheels (traction)
+    middle_margin: float = 0.015  # m the lifted middle wheels keep above a bump between
+    max_slope: float = 0.25  # rad: steeper ground ahead: six wheels
     hold_distance: float = 2.0  # m travelled after a switch before the next (hysteresis)
-    four_pays: str = "never"  # where four wheels pay, measured: "never" or "straights"
+    four_pays: str = "straights"  # where four wheels pay, measured: "never" or "straights"
 
     def validate(self, where: str) -> None:
         for name in ("four_wheel_clearance", "switch_speed", "angle_tolerance", "lookahead"):

@@ -2,7 +2,8 @@
 
 Each path point is judged once, from the map (the scene) and the path: four wheels may
 only be chosen where the path is nearly straight (``four_max_curvature``), the friction is
-high (``min_mu``), the ground is even (height range and slope under the lookahead) and no
+not low (``min_mu``), the ground is not steep (``max_slope``), the lifted middle wheels
+clear the ground between the outer ones (``four_wheel_clearance - middle_margin``) and no
 step or stair is near.  Where four wheels *pay* is a measurement, not a rule of thumb
 (docs/configuration.md): ``four_pays`` carries it.  ``auto`` chooses four where it pays
 over the whole lookahead window and the stretch of four-wheel ground ahead is at least
@@ -38,32 +39,36 @@ def check_configuration(name: str) -> str:
     return name
 
 
-def ground_reasons(path: Path, scene: Scene | None, c: ConfigurationParams) -> list[str]:
-    """For each path point, why four wheels are ruled out there ("" where they are not)."""
+def ground_reasons(
+    path: Path, scene: Scene | None, c: ConfigurationParams, half_base: float
+) -> list[str]:
+    """For each path point, why four wheels are ruled out there ("" where they are not).
+
+    ``half_base``: the outer axles' distance from the middle on four wheels; the middle
+    wheels must clear the ground between them by ``middle_margin`` at least."""
     n = len(path.s)
     out = [""] * n
-    step = float(path.s[1] - path.s[0]) if n > 1 else 1.0
-    half = max(int(c.lookahead / 2 / step), 1)
-    xs = path.xy[:, 0]
-    if scene is not None:
-        h = np.array([scene.height(float(x), float(y)) for x, y in path.xy])
-        slope = np.array([abs(scene.slope(float(x), float(y))) for x, y in path.xy])
-        mu = np.array([scene.mu_at(float(x), float(y)) for x, y in path.xy])
-        boxes = scene.boxes()
-    else:
-        h = slope = np.zeros(n)
-        mu = np.full(n, np.inf)
-        boxes = []
     kappa = np.abs(path.curvature)
+    if scene is None:
+        return [f"curvature {k:.2f} 1/m" if k > c.four_max_curvature else "" for k in kappa]
+    xy = path.xy
+    h = np.array([scene.height(float(x), float(y)) for x, y in xy])
+    slope = np.array([abs(scene.slope(float(x), float(y))) for x, y in xy])
+    mu = np.array([scene.mu_at(float(x), float(y)) for x, y in xy])
+    # ground under the middle above the line between the outer contacts
+    h_front = np.interp(path.s + half_base, path.s, h, right=h[-1])
+    h_rear = np.interp(path.s - half_base, path.s, h, left=h[0])
+    bump = h - (h_front + h_rear) / 2
+    allowed = c.four_wheel_clearance - c.middle_margin
+    boxes = scene.boxes()
+    xs = xy[:, 0]
     for i in range(n):
-        lo, hi = max(i - half, 0), min(i + half + 1, n)
-        rng = float(h[lo:hi].max() - h[lo:hi].min())
         if any(x0 - c.lookahead <= xs[i] <= x1 + c.lookahead for x0, x1, _ in boxes):
             out[i] = "a step on the map"
         elif slope[i] > c.max_slope:
             out[i] = f"slope {slope[i]:.2f} rad"
-        elif rng > c.max_roughness:
-            out[i] = f"uneven ground ({rng:.3f} m)"
+        elif bump[i] > allowed:
+            out[i] = f"a {bump[i]:.3f} m bump under the middle wheels"
         elif mu[i] < c.min_mu:
             out[i] = f"low friction (mu {mu[i]:g})"
         elif kappa[i] > c.four_max_curvature:
@@ -75,10 +80,17 @@ class ConfigurationPlanner:
     """``choose(s)`` -> :class:`Choice` at arc length ``s``, with hysteresis."""
 
     def __init__(
-        self, path: Path, scene: Scene | None, c: ConfigurationParams, mode: str = "auto"
+        self,
+        path: Path,
+        scene: Scene | None,
+        c: ConfigurationParams,
+        mode: str = "auto",
+        half_base: float = 0.59,
+        torque_mode: bool = True,
     ) -> None:
         self.path, self.c, self.mode = path, c, check_configuration(mode)
-        self.reasons = ground_reasons(path, scene, c)
+        self.torque_mode = torque_mode  # the controller drives torques (CST)
+        self.reasons = ground_reasons(path, scene, c, half_base)
         self.ok = np.array([not r for r in self.reasons])
         self.current = Choice(mode == "four", f"--configuration {mode}: start on six wheels")
         self._switched_at: float | None = None
@@ -86,13 +98,11 @@ class ConfigurationPlanner:
     def _index(self, s: float) -> int:
         return int(np.clip(np.searchsorted(self.path.s, s), 0, len(self.path.s) - 1))
 
-    def _stretch(self, i: int) -> float:
-        """Length of four-wheel ground from point ``i`` on (infinite when it lasts to the
-        path's end: no switch back is needed there)."""
+    def _stretch(self, i: int) -> tuple[float, bool]:
+        """Length of four-wheel ground from point ``i`` on; True when it lasts to the end."""
         bad = np.flatnonzero(~self.ok[i:])
-        if not len(bad):
-            return float("inf")
-        return float(self.path.s[i + int(bad[0])] - self.path.s[i])
+        end = i + int(bad[0]) if len(bad) else len(self.ok) - 1
+        return float(self.path.s[end] - self.path.s[i]), not len(bad)
 
     def wanted(self, s: float) -> Choice:
         """The choice for the ground from ``s`` over the lookahead, without hysteresis."""
@@ -104,11 +114,14 @@ class ConfigurationPlanner:
             return Choice(False, f"{bad[0]} within {self.c.lookahead:g} m")
         if self.c.four_pays == "never":
             return Choice(False, "four wheels do not pay on this robot (docs/configuration.md)")
-        stretch = self._stretch(i)
+        if not self.torque_mode:
+            return Choice(False, "velocity mode: four wheels cost more (docs/configuration.md)")
+        stretch, to_end = self._stretch(i)
+        if to_end and self.current.four:
+            return Choice(True, "straight, even, firm ground to the path's end")
         if stretch < self.c.four_min_stretch:
             return Choice(False, f"only {stretch:.1f} m of straight, even, firm ground ahead")
-        what = "the rest of the path" if stretch == float("inf") else f"{stretch:.1f} m"
-        return Choice(True, f"{what}: straight, even, firm ground ahead")
+        return Choice(True, f"{stretch:.1f} m of straight, even, firm ground ahead")
 
     def choose(self, s: float) -> Choice:
         want = self.wanted(s)

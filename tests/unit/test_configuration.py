@@ -85,15 +85,14 @@ def test_a_clearance_beyond_the_joint_limit_is_a_config_error():
 
 
 # --- the planner ----------------------------------------------------------------------------
-def _planner(**over) -> ConfigurationPlanner:
-    c = dataclasses.replace(ConfigurationParams(), four_pays="straights", **over)
-    scene = parse_scene("flat:mu=0.8,patch_mu=0.4,patch_x=12,patch_length=0.5")
-    return ConfigurationPlanner(parse_path("line:length=30"), scene, c, "auto")
+def _planner(scene: str = "flat:mu=0.8,patch_mu=0.2,patch_x=16,patch_length=0.5", **over):
+    c = dataclasses.replace(ConfigurationParams(), **over)
+    return ConfigurationPlanner(parse_path("line:length=40"), parse_scene(scene), c, "auto")
 
 
 def _switches(planner: ConfigurationPlanner) -> list[tuple[float, bool]]:
     out, last = [], None
-    for i in range(3000):
+    for i in range(4000):
         s = i * 0.01
         ch = planner.choose(s)
         if ch.four != last:
@@ -105,9 +104,9 @@ def _switches(planner: ConfigurationPlanner) -> list[tuple[float, bool]]:
 def test_planner_four_on_long_firm_straights_six_before_the_low_mu_patch_no_dithering():
     sw = _switches(_planner())
     assert [f for _, f in sw] == [True, False, True]
-    # six once fewer than four_min_stretch (6 m) of firm ground remain before the patch
-    assert sw[1][0] == pytest.approx(12 - 6, abs=0.05)
-    assert sw[2][0] > 12.5  # four again only past the patch
+    # six once fewer than four_min_stretch (10 m) of firm ground remain before the patch
+    assert sw[1][0] == pytest.approx(16 - 10, abs=0.05)
+    assert sw[2][0] > 16.5  # four again only past the patch, and kept to the end
 
 
 def test_planner_hysteresis_holds_the_choice_for_hold_distance():
@@ -115,15 +114,19 @@ def test_planner_hysteresis_holds_the_choice_for_hold_distance():
     assert [f for _, f in sw] == [True, False]  # held six: no switch back within 100 m
 
 
-def test_planner_never_chooses_four_where_it_does_not_pay_or_on_rough_ground():
-    c = ConfigurationParams()  # four_pays = never (the measurement, docs/configuration.md)
-    never = ConfigurationPlanner(parse_path("line:length=30"), parse_scene("flat"), c)
-    assert not any(never.choose(s).four for s in range(30))
-    c = dataclasses.replace(c, four_pays="straights")
+def test_planner_six_in_velocity_mode_where_four_never_pays_and_over_bumps():
+    c = ConfigurationParams()
+    path, flat = parse_path("line:length=30"), parse_scene("flat")
+    assert ConfigurationPlanner(path, flat, c).choose(0.0).four  # torque mode, straight
+    velocity = ConfigurationPlanner(path, flat, c, torque_mode=False)
+    never = ConfigurationPlanner(path, flat, dataclasses.replace(c, four_pays="never"))
+    assert not any(p.choose(s).four for p in (velocity, never) for s in range(30))
+    # 0.065 m bumps between the outer wheels: clear of 0.09 m, not of 0.06 m
     rough = parse_scene("sine-ground:amplitude=0.05,wavelength=2,x=1,length=10")
-    p = ConfigurationPlanner(parse_path("line:length=30"), rough, c)
-    assert not p.choose(2.0).four and "slope" in p.wanted(2.0).reason
-    assert p.choose(13.0).four
+    assert ConfigurationPlanner(path, rough, c).choose(2.0).four
+    low = ConfigurationPlanner(path, rough, dataclasses.replace(c, four_wheel_clearance=0.06))
+    assert not low.choose(2.0).four and "bump" in low.wanted(2.0).reason
+    assert not ConfigurationPlanner(parse_path("circle:radius=1"), flat, c).choose(0.0).four
 
 
 # --- the supervisor -------------------------------------------------------------------------
