@@ -184,8 +184,10 @@ class Reconfigurer:
         """While a switch waits or runs the speed ramps down to ``switch_speed`` (at the
         profile's deceleration, from where the robot is); afterwards back up at the same
         rate until the planner's own speed is reached."""
-        if hold:
-            v = abs(est.u) if self._v is None else self._v
+        if hold and self.stage in (Stage.LIFTING, Stage.LOWERING):
+            self._v = self.c.switch_speed
+        elif hold:
+            v = abs(est.u) if self._v is None else min(self._v, abs(est.u))
             self._v = max(self.c.switch_speed, v - self.accel * dt)
         elif self._v is not None:
             self._v += self.accel * dt
@@ -234,7 +236,7 @@ class Reconfigurer:
                 module = ("front", "middle", "rear")[i]
                 return f"{module} module tilted (roll {roll:.2f}, pitch {pitch:.2f} rad)"
         switching = self.stage in (Stage.LIFTING, Stage.LOWERING)
-        if switching and abs(est.u) > c.max_switch_speed + 0.05:
+        if switching and abs(est.u) > 1.5 * c.max_switch_speed:
             return f"moving at {est.u:.2f} m/s during a switch"
         if switching and t - self.since > c.switch_timeout:
             return f"switch not done after {c.switch_timeout:g} s"

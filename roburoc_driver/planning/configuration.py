@@ -117,9 +117,9 @@ class ConfigurationPlanner:
         if not self.torque_mode:
             return Choice(False, "velocity mode: four wheels cost more (docs/configuration.md)")
         stretch, to_end = self._stretch(i)
-        if to_end and self.current.four:
-            return Choice(True, "straight, even, firm ground to the path's end")
-        if stretch < self.c.four_min_stretch:
+        if self.current.four:  # the stretch's length judged the switch to four, not staying
+            return Choice(True, "straight, even, firm ground ahead")
+        if stretch < (self.c.lookahead if to_end else self.c.four_min_stretch):
             return Choice(False, f"only {stretch:.1f} m of straight, even, firm ground ahead")
         return Choice(True, f"{stretch:.1f} m of straight, even, firm ground ahead")
 

@@ -104,9 +104,12 @@ def _switches(planner: ConfigurationPlanner) -> list[tuple[float, bool]]:
 def test_planner_four_on_long_firm_straights_six_before_the_low_mu_patch_no_dithering():
     sw = _switches(_planner())
     assert [f for _, f in sw] == [True, False, True]
-    # six once fewer than four_min_stretch (10 m) of firm ground remain before the patch
-    assert sw[1][0] == pytest.approx(16 - 10, abs=0.05)
+    # six once the patch is within the lookahead (3 m); no switch back while over it
+    assert sw[1][0] == pytest.approx(16 - 3, abs=0.05)
     assert sw[2][0] > 16.5  # four again only past the patch, and kept to the end
+    # 8 m of firm ground before the patch: shorter than four_min_stretch (10 m), no switch
+    short = _switches(_planner("flat:mu=0.8,patch_mu=0.2,patch_x=8,patch_length=0.5"))
+    assert [f for _, f in short] == [False, True] and short[1][0] > 8.5
 
 
 def test_planner_hysteresis_holds_the_choice_for_hold_distance():
