@@ -126,6 +126,7 @@ def _plot(rows: list[dict], names: list[str], confs: list[str], out: FsPath) -> 
     for ax, label in zip(axes, ("wheel energy per metre (J/m)", "lateral RMS (m)"), strict=True):
         ax.set_xticks(x, names, rotation=20, fontsize=8)
         ax.set_ylabel(label)
+    axes[0].set_yscale("log")  # tight turns cost 10-100x a straight metre
     axes[0].legend(fontsize=8)
     fig.suptitle("six vs four wheels vs auto (ground truth, lockstep)", fontsize=10)
     fig.tight_layout()
