@@ -65,6 +65,7 @@ class ConfigurationParams:
     four_min_stretch: float = 10.0  # m: a four-wheel stretch shorter than this is not worth it
     min_mu: float = 0.3  # below: six wheels (traction)
     middle_margin: float = 0.015  # m the lifted middle wheels keep above a bump between
+    max_undulation: float = 0.01  # m, ground between the axles off their line: six wheels
     max_slope: float = 0.25  # rad: steeper ground ahead: six wheels
     hold_distance: float = 2.0  # m travelled after a switch before the next (hysteresis)
     four_pays: str = "straights"  # where four wheels pay, measured: "never" or "straights"

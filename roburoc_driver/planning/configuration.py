@@ -3,8 +3,9 @@
 Each path point is judged once, from the map (the scene) and the path: four wheels may
 only be chosen where the path is nearly straight (``four_max_curvature``), the friction is
 not low (``min_mu``), the ground is not steep (``max_slope``), the lifted middle wheels
-clear the ground between the outer ones (``four_wheel_clearance - middle_margin``) and no
-step or stair is near.  Where four wheels *pay* is a measurement, not a rule of thumb
+clear the ground between the outer ones (``four_wheel_clearance - middle_margin``), that
+ground is even (``max_undulation``: on undulating ground four wheels cost more, measured)
+and no step or stair is near.  Where four wheels *pay* is a measurement, not a rule of thumb
 (docs/configuration.md): ``four_pays`` carries it.  ``auto`` chooses four where it pays
 over the whole lookahead window and the stretch of four-wheel ground ahead is at least
 ``four_min_stretch`` long; hysteresis: after a switch the choice holds for
@@ -69,6 +70,8 @@ def ground_reasons(
             out[i] = f"slope {slope[i]:.2f} rad"
         elif bump[i] > allowed:
             out[i] = f"a {bump[i]:.3f} m bump under the middle wheels"
+        elif abs(bump[i]) > c.max_undulation:
+            out[i] = f"undulating ground ({bump[i]:+.3f} m between the axles)"
         elif mu[i] < c.min_mu:
             out[i] = f"low friction (mu {mu[i]:g})"
         elif kappa[i] > c.four_max_curvature:

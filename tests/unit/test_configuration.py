@@ -124,11 +124,13 @@ def test_planner_six_in_velocity_mode_where_four_never_pays_and_over_bumps():
     velocity = ConfigurationPlanner(path, flat, c, torque_mode=False)
     never = ConfigurationPlanner(path, flat, dataclasses.replace(c, four_pays="never"))
     assert not any(p.choose(s).four for p in (velocity, never) for s in range(30))
-    # 0.065 m bumps between the outer wheels: clear of 0.09 m, not of 0.06 m
+    # 0.065 m bumps between the outer wheels: undulating (six wheels); past the sine, four
     rough = parse_scene("sine-ground:amplitude=0.05,wavelength=2,x=1,length=10")
-    assert ConfigurationPlanner(path, rough, c).choose(2.0).four
+    p = ConfigurationPlanner(path, rough, c)
+    assert not p.choose(2.0).four and "undulating" in p.wanted(2.0).reason
+    assert p.choose(13.0).four
     low = ConfigurationPlanner(path, rough, dataclasses.replace(c, four_wheel_clearance=0.06))
-    assert not low.choose(2.0).four and "bump" in low.wanted(2.0).reason
+    assert any("bump" in r for r in low.reasons)  # the middle wheels would touch crests
     assert not ConfigurationPlanner(parse_path("circle:radius=1"), flat, c).choose(0.0).four
 
 
