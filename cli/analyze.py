@@ -15,7 +15,8 @@ def analyze() -> None:
     """Experiments judged by ground truth or the quasi-static model: `tracking` (controllers
     x speeds), `traction` (ellipses and sigma over a step), `step` (one crossing) and
     `clearance` (largest step against mu), `tyre` (the emulator's tyre curve on a rig) and
-    `tune` (a controller's gains on the training paths)."""
+    `tune` (a controller's gains on the training paths) and `configuration` (six against four
+    wheels against the planner's choice)."""
 
 
 @analyze.command("tracking")
@@ -234,6 +235,10 @@ def _register() -> None:
     from cli.analyze_tune import tune
 
     analyze.add_command(tune)
+
+    from cli.analyze_configuration import configuration
+
+    analyze.add_command(configuration)
 
 
 _register()

@@ -44,6 +44,7 @@ def drive(
     speed: float,
     duration: float,
     rate: float,
+    configuration: str,
     as_json: bool,
     clock: str,
     log_path: str | None,
@@ -62,7 +63,9 @@ def drive(
     params = load_params(params_file)
     terrain = parse_scene(scene, params.physics.ground_mu)  # the driver's terrain map
     path = parse_path(path_spec)
-    cfg = RunConfig(path, controller, speed, duration, rate, clock, terrain, crossing)
+    cfg = RunConfig(
+        path, controller, speed, duration, rate, clock, terrain, crossing, configuration
+    )
     spec = resolve_bus_spec(bus)
     progress = (lambda m: click.echo(m, err=True)) if as_json else click.echo
     server = None

@@ -20,13 +20,14 @@ from dataclasses import dataclass
 from enum import Enum
 
 from roburoc_driver import safety
+from roburoc_driver.control.reconfiguration import ConfigurationControl, pump_facts
 from roburoc_driver.devices.proxies import Snapshot
 from roburoc_driver.errors import NetworkError
 from roburoc_driver.estimation.fusion import Fusion
 from roburoc_driver.network import EMCY_TEXT, describe
 from roburoc_driver.planning.planner import Planner
 from roburoc_driver.protocol.cia402 import State402
-from roburoc_driver.protocol.nodes import DRIVE_IDS
+from roburoc_driver.protocol.nodes import DRIVE_IDS, PUMP_ID
 from roburoc_driver.vocabulary import Command, Controller, Estimate, Reference
 
 ENABLE_DEADLINE_S = 3.0  # drives must be OPERATION ENABLED by then
@@ -103,8 +104,10 @@ class Cycle:
         path_spec: str,
         duration: float,
         comm_emcy_limit: tuple[int, float] = (40, 1.0),
+        configuration: ConfigurationControl | None = None,
     ) -> None:
         self.estimator, self.planner, self.controller = estimator, planner, controller
+        self.configuration = configuration  # six/four wheels; None: the pump stays passive
         self.comm_emcy_limit = comm_emcy_limit  # (count, window s): params.bus
         self.controller_name, self.path_spec, self.duration = controller_name, path_spec, duration
 
@@ -117,6 +120,12 @@ class Cycle:
         state, stop = self._supervise(state, tick)
         if stop is not None:
             events.append(stop)  # the phase is STOPPING now: quick stop from this tick on
+            if self.configuration is not None:  # the stop's command sets the pump PASSIVE
+                self.configuration.stopped(t, stop.text)
+                events += [
+                    Event(te, "configuration", x, None, x)
+                    for te, x in self.configuration.take_events()
+                ]
         return _PHASES[state.phase](self, state, tick, est, events)
 
     def _supervise(self, state: CycleState, tick: Tick) -> tuple[CycleState, Event | None]:
@@ -128,11 +137,14 @@ class Cycle:
         limit, window = self.comm_emcy_limit
         times = safety.comm_window(state.comm_emcy, list(tick.emcy), tick.t, window)
         state = dataclasses.replace(state, comm_emcy=times[-(limit + 1) :])
+        emcy = list(tick.emcy)
+        if self.configuration is not None:  # a pump fault: back to six wheels, no stop
+            emcy = [(node, code) for node, code in emcy if node != PUMP_ID]
         reason = safety.check(
             tick.snap,
             list(tick.silent),
             list(tick.not_operational),
-            list(tick.emcy),
+            emcy,
             enabled=state.phase is Phase.RUN,
             comm_emcy=(len(times), limit, window),
         )
@@ -188,7 +200,19 @@ class Cycle:
             if getattr(self.planner, "held_by", "obstacle") == "crossing":
                 text = "crossing stalled: holding where the robot is"
             events.append(Event(t, "obstacle", text, None, text))
+        conf = self.configuration
+        if conf is not None:
+            snap = tick.snap
+            pump = pump_facts(
+                snap.pump_mode, snap.pump_pitch, tick.silent, tick.emcy, snap.received
+            )
+            ref = conf.before(t, est, ref, pump)
         cmd = self.controller.step(est, ref)
+        if conf is not None:
+            cmd = conf.after(cmd, est)
+            events += [
+                Event(te, "configuration", text, None, text) for te, text in conf.take_events()
+            ]
         if not all(math.isfinite(w) for w in (*cmd.wheels, cmd.pump_target)):
             text = f"controller {self.controller_name} produced a non-finite command {cmd.wheels}"
             events.append(Event(t, "safe-stop", text, None, f"SAFE STOP: {text}", "controller"))

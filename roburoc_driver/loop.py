@@ -21,7 +21,13 @@ import numpy as np
 
 from roburoc_driver.bus import BusSpec, open_bus
 from roburoc_driver.control.handover import HandoverController
-from roburoc_driver.control.registry import check_controller, controller_names, make_controller
+from roburoc_driver.control.reconfiguration import ConfigurationControl
+from roburoc_driver.control.registry import (
+    check_controller,
+    controller_names,
+    is_crossing,
+    make_controller,
+)
 from roburoc_driver.cycle import SUPERVISE_AFTER, Cycle, CycleState, Event, Output, Phase, Tick
 from roburoc_driver.devices.proxies import Devices, Snapshot, controlword_for
 from roburoc_driver.errors import ConfigError
@@ -33,6 +39,7 @@ from roburoc_driver.model.params import Params
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.network import Master
 from roburoc_driver.pacing import Slot, make_pacer
+from roburoc_driver.planning.configuration import check_configuration
 from roburoc_driver.planning.crossing import CrossingPlanner, crosser_params, crossing_config
 from roburoc_driver.planning.paths import Path
 from roburoc_driver.planning.planner import Planner, SpeedProfile
@@ -58,12 +65,18 @@ class RunConfig:
     # controller drives throughout, the ranger holds before every echo), "auto" (the
     # [crossing] controllers in order, a crossing --controller first) or NAME[,NAME...].
     crossing: str = "off"
+    configuration: str = "auto"  # six, four or auto (the planner chooses): --configuration
 
     def validate(self, params: Params) -> None:
         """Every option checked before anything opens a bus or writes a file."""
         check_controller(self.controller)
         if self.crossing != "off":
             crossing_order(self, params)
+        check_configuration(self.configuration)
+        if self.configuration == "four" and is_crossing(self.controller):
+            raise ConfigError(
+                f"--configuration four: the crossing controller {self.controller} owns the pump"
+            )
         if self.clock not in CLOCKS:
             raise ConfigError(f"unknown clock {self.clock!r}: choose one of {', '.join(CLOCKS)}")
         if not 1.0 <= self.rate_hz <= params.loop.max_rate_hz:
@@ -215,6 +228,13 @@ class Loop:
             path_spec=cfg.path.spec,
             duration=cfg.duration,
             comm_emcy_limit=(params.bus.comm_emcy_limit, params.bus.comm_emcy_window_s),
+            # a crossing controller owns the pump: no switching beside it, nor on a path
+            # whose mapped risers are handed to crossing controllers
+            configuration=None
+            if is_crossing(cfg.controller) or crossing is not None
+            else ConfigurationControl.build(
+                params, cfg.path, cfg.scene, cfg.configuration, self.controller.mode
+            ),
         )
         self.pacer = make_pacer(cfg.clock, self.T)
         self.result = RunResult()
