@@ -93,17 +93,25 @@ def slip(
 
 
 def wheel_contacts(
-    client, robot: int, wheel_links: Sequence[int], ground_ids: Sequence[int], states=None
+    client,
+    robot: int,
+    wheel_links: Sequence[int],
+    ground_ids: Sequence[int],
+    states=None,
+    points=None,
 ) -> list[WheelContact]:
     """Every wheel's contacts with the terrain in one query, split by normal direction
-    (``states``: the wheels' ``getLinkStates`` with velocities, when already read)."""
+    (``states``: the wheels' ``getLinkStates`` with velocities, ``points``: the robot's
+    ``getContactPoints``, when already read)."""
     index = {link: i for i, link in enumerate(wheel_links)}
     grounds = set(ground_ids)
     if states is None:
         states = client.getLinkStates(robot, list(wheel_links), computeLinkVelocity=1)
+    if points is None:
+        points = client.getContactPoints(bodyA=robot)
     zero = (0.0, 0.0, 0.0)
     acc = [[0.0, zero, 0.0, zero, 0.0, -1.0, (0.0, 0.0, 1.0)] for _ in index]
-    for cp in client.getContactPoints(bodyA=robot):
+    for cp in points:
         i = index.get(cp[3])
         if i is None or cp[2] not in grounds:
             continue
@@ -150,11 +158,14 @@ class SlipTyres:
         self.mu = [math.nan] * n  # the limit in force, mu_avail
         self.x = [0.0] * n  # wheel-centre x, for friction patches
 
-    def measure(self, contacts: list[WheelContact] | None = None) -> list[WheelContact]:
+    def measure(
+        self, contacts: list[WheelContact] | None = None, states=None
+    ) -> list[WheelContact]:
         """Slip of every wheel from the physics state now (its main contact's normal; the
-        ground's z when in the air)."""
+        ground's z when in the air; ``states``: the wheels' link states, when read)."""
         c = self.client
-        states = c.getLinkStates(self.robot, self.links, computeLinkVelocity=1)
+        if states is None:
+            states = c.getLinkStates(self.robot, self.links, computeLinkVelocity=1)
         if contacts is None:
             contacts = wheel_contacts(c, self.robot, self.links, self.ground_ids, states)
         for i, (st, wc) in enumerate(zip(states, contacts, strict=True)):
@@ -166,9 +177,11 @@ class SlipTyres:
             self.kappa[i], self.lateral[i], self.x[i] = k, lat, st[0][0]
         return contacts
 
-    def update(self, mu_at: Callable[[float], float]) -> None:
-        """Set each wheel's friction limit for the next step from the slip measured now."""
-        self.measure()
+    def update(self, mu_at: Callable[[float], float], measured: bool = False) -> None:
+        """Set each wheel's friction limit for the next step from the slip measured now
+        (``measured``: :meth:`measure` already ran on this physics state)."""
+        if not measured:
+            self.measure()
         for i, link in enumerate(self.links):
             sigma = math.hypot(self.kappa[i], self.lateral[i])
             mu = mu_at(self.x[i]) * self.tyre.available_ratio(sigma)

@@ -26,7 +26,12 @@ with quiet_fds():  # pybullet prints its build time to stdout on import
 import contextlib
 
 from firmware_emulator.physics.robot import WHEEL_LINKS, robot_urdf
-from firmware_emulator.physics.tyre import SlipTyres, tyre_dynamics, wheel_contacts
+from firmware_emulator.physics.tyre import (
+    SlipTyres,
+    WheelContact,
+    tyre_dynamics,
+    wheel_contacts,
+)
 from roburoc_driver.logs.truth import Contact, TruthState
 from roburoc_driver.model.params import Geometry, Params
 from roburoc_driver.model.terrain import Scene
@@ -100,6 +105,11 @@ class World:
             params.tyre,
             params.geometry.wheel_radius,
         )
+        # Reads of one physics state, shared until the next stepSimulation: the slip the
+        # friction update measures before a step is the one the truth reports after the
+        # previous one (same queries on the same state, so the same values, read once).
+        self._epoch = 0  # state changes so far (steps, forward kinematics; never reset)
+        self._cache: dict[str, tuple[int, Any]] = {}
         self._read_joints()
 
     # --- building -------------------------------------------------------------------------
@@ -238,9 +248,42 @@ class World:
         states = self.client.getJointStates(self.robot, self.pitch_joints)
         return (abs(states[0][3]) + abs(states[1][3])) / 2
 
+    def _once(self, key: str, read: Any) -> Any:
+        """``read()`` once per physics state."""
+        hit = self._cache.get(key)
+        if hit is not None and hit[0] == self._epoch:
+            return hit[1]
+        value = read()
+        self._cache[key] = (self._epoch, value)
+        return value
+
+    def _contact_points(self) -> Any:
+        return self._once("points", lambda: self.client.getContactPoints(bodyA=self.robot))
+
+    def _wheel_states(self) -> Any:
+        c, joints = self.client, self.wheel_joints
+        return self._once(
+            "states", lambda: c.getLinkStates(self.robot, joints, computeLinkVelocity=1)
+        )
+
+    def _measured_tyres(self) -> list[WheelContact]:
+        """The wheels' contacts split by ground and face, with the slip measured (once per
+        physics state)."""
+
+        def measure() -> list[WheelContact]:
+            c, states = self.client, self._wheel_states()
+            points = self._contact_points()
+            split = wheel_contacts(
+                c, self.robot, self.wheel_joints, self.ground_ids, states, points
+            )
+            return self.tyres.measure(split, states)
+
+        return self._once("tyres", measure)
+
     def _update_friction(self) -> None:
         if self.tyre_model == "slip":
-            self.tyres.update(self.scene.mu_at)
+            self._measured_tyres()
+            self.tyres.update(self.scene.mu_at, measured=True)
             return
         for i, link in enumerate(self.wheel_joints):
             x = self.client.getLinkState(self.robot, link)[0][0] if self.scene.patch_mu else 0.0
@@ -273,6 +316,7 @@ class World:
         joints = self.wheel_joints + self.roll_joints
         c.setJointMotorControlArray(self.robot, joints, pybullet.TORQUE_CONTROL, forces=torques)
         c.stepSimulation()
+        self._epoch += 1
         self.t += self.dt
         self.steps += 1
         self._read_joints()
@@ -309,6 +353,7 @@ class World:
         g = self.p.geometry
         link = self.module_links[0 if front else 2]
         pos, orn = self.client.getLinkState(self.robot, link, computeForwardKinematics=True)[4:6]
+        self._epoch += 1  # forward kinematics updated every link's pose: read them again
         rot = np.array(self.client.getMatrixFromQuaternion(orn)).reshape(3, 3)
         sign = 1.0 if front else -1.0
         axis = rot[:, 0] * sign
@@ -327,13 +372,16 @@ class World:
     def bumper(self, front: bool) -> bool:
         """The bumper plate of an outer module touching the terrain."""
         link = self.bumper_links[0 if front else 1]
-        return any(self.client.getContactPoints(self.robot, g, link, -1) for g in self.ground_ids)
+        grounds = self.ground_ids
+        return any(
+            cp[3] == link and cp[4] == -1 and cp[2] in grounds for cp in self._contact_points()
+        )
 
     def contacts(self) -> list[Contact]:
         # One query for the whole robot, binned by (wheel link, ground body) in pybullet's
         # order; summed in the same order and float operations as one query per pair was.
         points: dict[tuple[int, int], list[Any]] = {}
-        for cp in self.client.getContactPoints(bodyA=self.robot):
+        for cp in self._contact_points():
             if cp[4] == -1:
                 points.setdefault((cp[3], cp[2]), []).append(cp)
         out = []
@@ -376,10 +424,9 @@ class World:
     def _tyre_truth(self) -> dict:
         """The contacts of :meth:`contacts` with ground and face apart, wheel-centre
         velocities, slip, the friction limit in force and the slip power (``tyre.py``)."""
-        c, t = self.client, self.tyres
-        states = c.getLinkStates(self.robot, self.wheel_joints, computeLinkVelocity=1)
-        split = wheel_contacts(c, self.robot, self.wheel_joints, self.ground_ids, states)
-        t.measure(split)
+        t = self.tyres
+        states = self._wheel_states()
+        split = self._measured_tyres()
         mu = t.mu if self.tyre_model == "slip" else self._wheel_mu
         contacts = (
             Contact(
