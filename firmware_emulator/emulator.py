@@ -313,8 +313,11 @@ class Emulator:
                 split.firmware_s += t1 - t0
                 split.link_s += t2 - t1
                 period = self.nodes[0].sdo_value(0x1006) / 1e6  # set by the master, us
-                for _ in range(max(1, round(period / world.dt))):
+                n = max(1, round(period / world.dt))
+                for i in range(n):
+                    self.ctx.steps_to_sync = n - i
                     self._step()
+                self.ctx.steps_to_sync = 1
                 split.tick_done()
         except BaseException as exc:  # surface to the main thread, as a thread crash would
             log.exception("lockstep tick failed")

@@ -67,6 +67,8 @@ class PumpFirmware(FirmwareNode):
 
     def physics_step(self, world: Physics, dt: float) -> None:
         world.actuate_pump(PumpActuation(self.mode, self.target))
+        if self.ctx.steps_to_sync > 1:
+            return  # read for the TPDO only (the context's steps_to_sync)
         self.angles = world.pitch_angles()
         h = self.params.hydraulics
         self.pressure = h.base_pressure + h.pressure_per_torque * world.coupling_torque()
@@ -91,7 +93,8 @@ class InclinometerFirmware(FirmwareNode):
         self._rng = ctx.rng(spec.node_id)
 
     def physics_step(self, world: Physics, dt: float) -> None:
-        if world.steps % 2 == 0:  # 250 Hz sampling, plenty for a 100 Hz SYNC
+        # 250 Hz sampling, plenty for a 100 Hz SYNC; read only the last sample before a SYNC
+        if world.steps % 2 == 0 and self.ctx.steps_to_sync <= 2:
             self.attitude = world.module_attitude(self.module)
 
     def sample(self, name: str) -> InclinometerSample:
@@ -172,6 +175,8 @@ class ImuFirmware(FirmwareNode):
         self._v_prev: Any = None
 
     def physics_step(self, world: Physics, dt: float) -> None:
+        if self.ctx.steps_to_sync > 2:
+            return  # the TPDO's reading differences the last two steps' velocities
         reading = world.imu_reading(self._v_prev, dt)
         self._v_prev = reading.velocity
         self.yaw_rate, self.accel = reading.yaw_rate, reading.specific_force
@@ -199,6 +204,8 @@ class GnssFirmware(FirmwareNode):
         self.fix = (0.0, 0.0)
 
     def physics_step(self, world: Physics, dt: float) -> None:
+        if self.ctx.steps_to_sync > 1:
+            return  # read for the TPDO only
         self.fix = (
             world.antenna_position()
         )  # the antenna's true position now; noise is added per fix
