@@ -395,7 +395,7 @@ class World:
                     fx += f1 * d1[0] + f2 * d2[0]
                     fy += f1 * d1[1] + f2 * d2[1]
                     fz += f1 * d1[2] + f2 * d2[2]
-            out.append(Contact(n, float(np.linalg.norm(np.array([fx, fy, fz])))))
+            out.append(Contact(n, math.sqrt(fx * fx + fy * fy + fz * fz)))  # not numpy: 3 floats
         return out
 
     def truth(self) -> TruthState:
