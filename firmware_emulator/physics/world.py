@@ -38,9 +38,21 @@ from roburoc_driver.model.terrain import Scene
 from roburoc_driver.protocol.modes import PumpMode
 
 
+class _Client(BulletClient):
+    """BulletClient keeping each function it binds to the client: the base class binds one
+    (a new ``functools.partial``, after an ``inspect`` check) on every attribute access,
+    ~80 a lockstep tick."""
+
+    def __getattr__(self, name: str) -> Any:
+        attribute = super().__getattr__(name)
+        if name != "disconnect":  # disconnect also marks the client closed: not kept
+            self.__dict__[name] = attribute
+        return attribute
+
+
 def _quiet_client() -> BulletClient:
     with quiet_fds():  # pybullet's C code prints banners on connect
-        return BulletClient(connection_mode=pybullet.DIRECT)
+        return _Client(connection_mode=pybullet.DIRECT)
 
 
 def ranger_offset(g: Geometry) -> float:
