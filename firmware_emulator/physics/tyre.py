@@ -111,22 +111,25 @@ def wheel_contacts(
         points = client.getContactPoints(bodyA=robot)
     zero = (0.0, 0.0, 0.0)
     acc = [[0.0, zero, 0.0, zero, 0.0, -1.0, (0.0, 0.0, 1.0)] for _ in index]
+    # Unrolled 3-vectors (the same float operations as _cross and _dot): this runs on every
+    # physics step, for every contact point.
     for cp in points:
         i = index.get(cp[3])
         if i is None or cp[2] not in grounds:
             continue
         n = cp[7]  # on the ground, towards the wheel
-        d1, d2 = cp[11], cp[13]
-        f_t = tuple(cp[10] * d1[k] + cp[12] * d2[k] for k in range(3))
-        st = states[i]
-        arm = tuple(cp[5][k] - st[0][k] for k in range(3))
-        w_arm = _cross(st[7], arm)
-        v = tuple(st[6][k] + w_arm[k] for k in range(3))
+        f1, d1, f2, d2 = cp[10], cp[11], cp[12], cp[13]
+        ft0, ft1, ft2 = f1 * d1[0] + f2 * d2[0], f1 * d1[1] + f2 * d2[1], f1 * d1[2] + f2 * d2[2]
+        (cx, cy, cz), _, _, _, _, _, (vx, vy, vz), (wx, wy, wz) = states[i]
+        px, py, pz = cp[5]
+        ax, ay, az = px - cx, py - cy, pz - cz  # lever arm from the wheel centre
+        vx, vy, vz = vx + (wy * az - wz * ay), vy + (wz * ax - wx * az), vz + (wx * ay - wy * ax)
         a = acc[i]
         k = 0 if n[2] >= FACE_NZ else 2
         a[k] += cp[9]
-        a[k + 1] = tuple(a[k + 1][m] + f_t[m] for m in range(3))
-        a[4] += abs(_dot(f_t, v))
+        s0, s1, s2 = a[k + 1]
+        a[k + 1] = (s0 + ft0, s1 + ft1, s2 + ft2)
+        a[4] += abs(ft0 * vx + ft1 * vy + ft2 * vz)
         if cp[9] > a[5]:
             a[5], a[6] = cp[9], tuple(n)
     return [
