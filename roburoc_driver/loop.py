@@ -25,7 +25,7 @@ from roburoc_driver.cycle import SUPERVISE_AFTER, Cycle, CycleState, Event, Outp
 from roburoc_driver.devices.proxies import Devices, Snapshot, controlword_for
 from roburoc_driver.errors import ConfigError
 from roburoc_driver.estimation.fusion import Fusion
-from roburoc_driver.logs.driver_log import DriverLog
+from roburoc_driver.logs.driver_log import DriverLog, filter_json
 from roburoc_driver.logs.foxglove_msgs import robot_scene
 from roburoc_driver.logs.mcap_log import Sink
 from roburoc_driver.model.params import Params
@@ -176,6 +176,11 @@ class Loop:
         if on_answer is not None:
             on_answer.append(devices.on_answer)
         self._syncs = 0  # SYNCs sent by the loop
+        # Lockstep writes a tick's log after the next SYNC is out, while the emulator answers
+        # it (its physics runs meanwhile anyway), not before: off the path SYNC -> answer ->
+        # command -> next SYNC that sets the pace.  Realtime logs at once (the slack is there).
+        self.defer_log = Clock(cfg.clock) is Clock.LOCKSTEP
+        self._pending_log: tuple[Tick, Output, dict, dict] | None = None
         self.rt = Realtime()  # run_driver sets what the OS granted
 
     def _send_command(self, snap: Snapshot, out: Output) -> None:
@@ -192,6 +197,7 @@ class Loop:
             self.master.heartbeat()
             self.master.send_sync(counter)
         self._syncs += 1
+        self._write_log()  # lockstep: the previous tick's, while the emulator answers
         expected = set(self.schedule.expected(counter))
         t_wait = time.monotonic()
         timeout = self.pacer.tpdo_timeout(slot, self.answered)
@@ -215,6 +221,17 @@ class Loop:
             tuple(emcy),
         )
         return tick, missing, wait_ms
+
+    def _write_log(self) -> None:
+        """Write the tick's log records, if not yet written."""
+        if self._pending_log is None or self.log is None:
+            return
+        t0 = time.perf_counter()
+        tick, out, timing, filt = self._pending_log
+        self._pending_log = None
+        self.log.write_filter(filt)
+        self.log.tick(tick.t, tick.snap, out.est, out.ref, out.cmd, timing)
+        self.result.split_s["logging"] += time.perf_counter() - t0
 
     def _report(self, events: tuple[Event, ...]) -> None:
         for ev in events:
@@ -263,7 +280,6 @@ class Loop:
                 r.lateness_ms.append(slot.lateness_ms)
                 r.work_ms.append(work_ms)
             if self.log:
-                self.log.filter(tick.t, self.odometry)
                 timing = {
                     "tick": k,
                     "t": tick.t,
@@ -273,8 +289,9 @@ class Loop:
                     "overrun": overrun,
                     "missing": sorted(missing),
                 }
-                self.log.tick(tick.t, tick.snap, out.est, out.ref, out.cmd, timing)
-                split["logging"] += time.perf_counter() - t_log
+                self._pending_log = (tick, out, timing, filter_json(tick.t, self.odometry))
+                if not self.defer_log:
+                    self._write_log()
             if self.log and self.log.error and state.stop_reason is None:
                 text = f"driver log: {self.log.error} (disk full or file size limit)"
                 state, ev = self.cycle.stop_now(state, tick.t, "log", text)
@@ -283,6 +300,7 @@ class Loop:
             k += 1
             n += 1
             r.ticks = k
+        self._write_log()
         r.completed = state.completed
         r.skipped = pacer.skipped
         r.wall_s = time.monotonic() - t0

@@ -300,7 +300,11 @@ class DriverLog:
             wb("/driver/scene", self._scene, now)
 
     def filter(self, t: float, fusion: Any) -> None:
-        self.log.write("/driver/filter", filter_json(t, fusion))
+        self.write_filter(filter_json(t, fusion))
+
+    def write_filter(self, record: dict[str, Any]) -> None:
+        """A ``filter_json`` record taken earlier (the loop may write a tick's log later)."""
+        self.log.write("/driver/filter", record)
 
     @property
     def error(self) -> str | None:
