@@ -212,11 +212,12 @@ class Master:
             self.remote[spec.node_id] = node
             self.network.subscribe(COB_HEARTBEAT + spec.node_id, self._on_heartbeat)
             self.network.subscribe(COB_EMCY + spec.node_id, self._on_emcy)
-        self.network.notifier = can.Notifier(bus, self.network.listeners, 0.5)
-        self.tap.on_link_error = self.network.bus_lost
         self._next_heartbeat = 0.0
         self._latch = False  # set when every node reported OPERATIONAL after the start
         self.tolerance = 1.0  # heartbeat limits x this (lockstep: see Master.for_lockstep)
+        # Last: from here the bus thread runs the handlers above, which read the state set.
+        self.tap.on_link_error = self.network.bus_lost
+        self.network.notifier = can.Notifier(bus, self.network.listeners, 0.5)
 
     @property
     def heartbeat_limit_ms(self) -> int:
