@@ -97,12 +97,15 @@ class _Network(canopen.Network):
         self.gate = Gate(self)
         self.listeners = [self.gate]
         self.faults = faults  # --fault drop/delay/duplicate on every frame the nodes send
+        self._hub = bus if isinstance(bus, Hub) else None
 
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
         if can_id & NODE_ID_MASK in self._silenced and can_id != COB_SYNC:
             return
         if self.faults:
             self.faults.send(can_id, bytes(data), remote)
+        elif self._hub is not None:  # straight to the hub, no can.Message unless needed
+            self._hub.send_frame((can_id, bytes(data), can_id > 0x7FF, remote))
         else:
             super().send_message(can_id, data, remote)
 

@@ -59,8 +59,17 @@ class Hub(can.BusABC):
 
     # --- out: the nodes send ---------------------------------------------------------------
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        frame = _frame(msg)
         self._publish(msg)
+        self._queue(_frame(msg))
+
+    def send_frame(self, frame: Frame) -> None:
+        """:meth:`send` for the nodes' own frames: a ``can.Message`` is made only when a
+        python-can-remote client is on the served channel (its copy needs one)."""
+        if len(self._vb.channel) > 1:  # the hub's own queue and at least one client's
+            self._publish(_message(frame))
+        self._queue(frame)
+
+    def _queue(self, frame: Frame) -> None:
         with self._out_lock:
             if self._out is not None:
                 self._out.append(frame)
