@@ -42,7 +42,7 @@ from firmware_emulator.nodes.sensors import (
     UltrasonicFirmware,
 )
 from firmware_emulator.physics.world import World
-from firmware_emulator.truth_writer import TruthWriter
+from firmware_emulator.truth_writer import TruthWriter, TruthWriterProcess
 from roburoc_driver.bus import BusSpec, open_bus
 from roburoc_driver.errors import BusError, ConfigError
 from roburoc_driver.logs.mcap_log import Sink
@@ -135,8 +135,11 @@ class Emulator:
         # Lockstep: truth encoded on a writer thread while the tick waits for the next SYNC.
         # Realtime: written inline as before (there the physics thread has idle time of its
         # own, and one thread fewer competes with the SYNC answers for the GIL).
-        self.log: TruthWriter | TruthLog | None = None
-        if log_path:
+        # Lockstep without a live view: in a writer process, off the emulator's GIL.
+        self.log: TruthWriter | TruthWriterProcess | TruthLog | None = None
+        if log_path and self.clock is Clock.LOCKSTEP and live is None:
+            self.log = TruthWriterProcess(log_path)
+        elif log_path:
             log_file = TruthLog(log_path, live)
             self.log = TruthWriter(log_file) if self.clock is Clock.LOCKSTEP else log_file
         self._stop = threading.Event()

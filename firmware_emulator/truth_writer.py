@@ -5,15 +5,29 @@ GIL once every few ticks rather than once per record (each hand-over between thr
 wake-up, which costs milliseconds on a loaded machine), and at least every
 :data:`MAX_AGE_S` of wall time (the file stays as fresh as the MCAP flush makes it).  The
 queue of batches is bounded and blocks when full: a slow disk slows the emulator down, it
-never drops a record."""
+never drops a record.
+
+:class:`TruthWriterProcess` does the same in a child process (``python -m
+firmware_emulator.truth_writer PATH``, batches pickled down its stdin): the encoding then
+takes none of the emulator's GIL, which its lockstep tick holds nearly all the time.  The
+pipe is the bounded queue (a full pipe blocks the tick); the child ends at end of input,
+so it never outlives the emulator, and ignores SIGINT/SIGTERM until then (a Ctrl-C reaches
+the whole process group: the emulator stops cleanly and closes the pipe, the child writes
+to the end)."""
 
 from __future__ import annotations
 
+import contextlib
+import pickle
 import queue
+import signal
+import subprocess
+import sys
 import threading
 import time
 from typing import Any
 
+from roburoc_driver.errors import ConfigError
 from roburoc_driver.logs.truth import EmulatorEvent, TruthLog, TruthState
 
 BATCH = 50  # records per hand-over (0.2 s of simulated truth at 250 Hz)
@@ -23,16 +37,14 @@ QUEUE = 8  # batches in flight (~2 s of truth)
 Item = tuple[str, Any, int]
 
 
-class TruthWriter:
-    def __init__(self, log: TruthLog) -> None:
-        self.log = log
+class _Batches:
+    """Records gathered into batches, handed to :meth:`_put` in order."""
+
+    def __init__(self) -> None:
         self._pending: list[Item] = []
         self._since = 0.0  # monotonic time of the oldest pending record
         self._lock = threading.Lock()  # states come from the tick, events from any thread
-        self._q: queue.Queue[list[Item] | None] = queue.Queue(maxsize=QUEUE)
         self.error: BaseException | None = None
-        self._thread = threading.Thread(target=self._run, name="truth-writer", daemon=True)
-        self._thread.start()
 
     def state(self, s: TruthState, t_ns: int) -> None:
         self._add(("state", s, t_ns), flush=False)
@@ -52,7 +64,22 @@ class TruthWriter:
             if not flush and len(self._pending) < BATCH and fresh:
                 return
             batch, self._pending = self._pending, []
-            self._q.put(batch)  # under the lock: batches stay in order
+            self._put(batch)  # under the lock: batches stay in order
+
+    def _put(self, batch: list[Item]) -> None:
+        raise NotImplementedError
+
+
+class TruthWriter(_Batches):
+    def __init__(self, log: TruthLog) -> None:
+        super().__init__()
+        self.log = log
+        self._q: queue.Queue[list[Item] | None] = queue.Queue(maxsize=QUEUE)
+        self._thread = threading.Thread(target=self._run, name="truth-writer", daemon=True)
+        self._thread.start()
+
+    def _put(self, batch: list[Item]) -> None:
+        self._q.put(batch)
 
     def _run(self) -> None:
         while (batch := self._q.get()) is not None:
@@ -77,3 +104,77 @@ class TruthWriter:
             self._q.put(None)
             self._thread.join()
         self.log.close()
+
+
+class TruthWriterProcess(_Batches):
+    """:class:`TruthWriter` with the writing in a child process (see the module doc)."""
+
+    def __init__(self, path: str) -> None:
+        super().__init__()
+        try:  # a path that cannot be written is a bad option now, as TruthLog makes it
+            open(path, "wb").close()  # noqa: SIM115
+        except OSError as exc:
+            raise ConfigError(f"cannot write log {path}: {exc.strerror}") from None
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "firmware_emulator.truth_writer", str(path)],
+            stdin=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+        )
+
+    def _put(self, batch: list[Item]) -> None:
+        assert self._proc.stdin is not None
+        try:
+            self._proc.stdin.write(pickle.dumps(batch, pickle.HIGHEST_PROTOCOL))
+            self._proc.stdin.flush()
+        except (BrokenPipeError, ValueError):
+            self.error = OSError(f"truth log: {self._child_error()}")
+            raise self.error from None
+
+    def _child_error(self) -> str:
+        self._proc.wait()
+        assert self._proc.stderr is not None
+        text = self._proc.stderr.read().decode(errors="replace").strip()
+        return text.splitlines()[-1] if text else f"writer exited {self._proc.returncode}"
+
+    def close(self) -> None:
+        """Hand over what is pending, end the input and wait until the file is closed."""
+        with self._lock:
+            batch, self._pending = self._pending, []
+            if batch and self.error is None:
+                with contextlib.suppress(OSError):  # the child's error is raised below
+                    self._put(batch)
+        assert self._proc.stdin is not None
+        with contextlib.suppress(OSError, ValueError):
+            self._proc.stdin.close()
+        if self._proc.wait() != 0 and self.error is None:
+            self.error = OSError(f"truth log: {self._child_error()}")
+            raise self.error
+
+
+def _child(path: str) -> int:
+    """The writer process: batches from stdin to the MCAP at ``path`` until end of input."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    log = TruthLog(path)
+    inp = sys.stdin.buffer
+    try:
+        while True:
+            try:
+                batch = pickle.load(inp)
+            except EOFError:
+                break
+            for kind, rec, t_ns in batch:
+                if kind == "state":
+                    log.state(rec, t_ns)
+                else:
+                    log.event(rec, t_ns)
+    except Exception as exc:  # the emulator learns it from the closed pipe and this line
+        print(f"{type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+        return 1
+    finally:
+        log.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_child(sys.argv[1]))

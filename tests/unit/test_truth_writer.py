@@ -1,17 +1,26 @@
-"""The emulator's truth writer thread: every record reaches the file, in order, events
-between the states where they were written."""
+"""The emulator's truth writers (thread; child process, lockstep's): every record reaches the
+file, in order, events between the states where they were written."""
 
 from __future__ import annotations
 
-from firmware_emulator.truth_writer import BATCH, TruthWriter
+import pytest
+
+from firmware_emulator.truth_writer import BATCH, TruthWriter, TruthWriterProcess
+from roburoc_driver.errors import ConfigError
 from roburoc_driver.logs.mcap_log import read_messages
 from roburoc_driver.logs.truth import EVENTS_TOPIC, TOPIC, EmulatorEvent, TruthLog
 from tests.unit.test_truth_log import state
 
+WRITERS = {
+    "thread": lambda path: TruthWriter(TruthLog(path)),
+    "process": lambda path: TruthWriterProcess(str(path)),
+}
 
-def test_no_record_is_lost_and_the_order_is_kept(tmp_path):
+
+@pytest.mark.parametrize("kind", sorted(WRITERS))
+def test_no_record_is_lost_and_the_order_is_kept(tmp_path, kind):
     path = tmp_path / "emulator.mcap"
-    w = TruthWriter(TruthLog(path))
+    w = WRITERS[kind](path)
     n = 3 * BATCH + 7  # full batches and a partial one, flushed at close
     w.event(EmulatorEvent(0.0, "boot", "start"), 0)
     for i in range(n):
@@ -25,3 +34,8 @@ def test_no_record_is_lost_and_the_order_is_kept(tmp_path):
     assert states == sorted(states)
     kinds = [(i, m["kind"]) for i, (topic, _, m) in enumerate(msgs) if topic == EVENTS_TOPIC]
     assert kinds == [(0, "boot"), (BATCH + 5, "fault")]
+
+
+def test_the_writer_process_refuses_a_path_it_cannot_write_at_once(tmp_path):
+    with pytest.raises(ConfigError, match="cannot write log"):
+        TruthWriterProcess(str(tmp_path / "no" / "such" / "dir" / "emulator.mcap"))
