@@ -91,12 +91,12 @@ def loop(
         )
     click.echo("lockstep tick split, ms per tick (parts overlap across the two processes):")
     parts = ("tick", "physics", "firmware", "transport", "driver", "logging")
-    parts += ("cpu_driver", "cpu_emulator")
-    click.echo(f"{'scene':<16} " + " ".join(f"{p:>9}" for p in parts))
+    parts += ("cpu_driver", "cpu_emulator", "cpu_truth_writer")
+    click.echo(f"{'scene':<16} " + " ".join(f"{p[:9]:>9}" for p in parts))
     for r in rows:
         if "split_ms" in r:
             sp = r["split_ms"]
-            click.echo(f"{r['scene']:<16} " + " ".join(f"{sp[p]:>9.3f}" for p in parts))
+            click.echo(f"{r['scene']:<16} " + " ".join(f"{sp.get(p, 0.0):>9.3f}" for p in parts))
 
 
 @bench.command("forces")

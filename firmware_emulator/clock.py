@@ -43,6 +43,7 @@ class TickSplit:
     link_s: float = 0.0  # handing the tick's TPDOs to the bus (batched link, clients)
     cpu_first: float | None = None  # process CPU s (all threads) at the first tick
     cpu_last: float = 0.0  # ... and at the end of the latest
+    cpu_children: float = 0.0  # CPU s of the emulator's children (the truth writer process)
 
     def tick_done(self) -> None:
         self.ticks += 1
@@ -62,4 +63,6 @@ class TickSplit:
             # CPU of the whole emulator process per tick: with the driver's, what bounds the
             # real-time factor on an idle machine, whatever the load now.
             "cpu_ms": 1e3 * (self.cpu_last - (self.cpu_first or 0.0)) / max(n - 1, 1),
+            # the truth writer process (lockstep), its start-up included: on the other core
+            "cpu_writer_ms": 1e3 * self.cpu_children / n,
         }

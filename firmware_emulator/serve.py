@@ -4,6 +4,7 @@ child process (``python -m firmware_emulator``)."""
 from __future__ import annotations
 
 import json
+import resource
 import signal
 from collections.abc import Callable
 
@@ -62,6 +63,8 @@ def serve(
             pass
     finally:
         em.stop()
+        ru = resource.getrusage(resource.RUSAGE_CHILDREN)  # the writer, reaped by stop()
+        em.split.cpu_children = ru.ru_utime + ru.ru_stime
         if live is not None:
             live.close()
         if em.clock is Clock.LOCKSTEP:

@@ -9,7 +9,8 @@ the rest of the tick, ``tick - max(driver side, emulator side)`` (the bus both w
 receive threads, scheduling of the two processes); the emulator computes while the driver
 does, so the parts overlap and do not add up to the tick.  ``cpu_driver``, ``cpu_emulator``:
 CPU ms of each whole process per tick (all threads): on a machine with two idle cores the
-tick cannot be shorter than the larger, whatever the load during the measurement.
+tick cannot be shorter than the larger, whatever the load during the measurement;
+``cpu_truth_writer``: the emulator's truth writer process (lockstep), start-up included.
 """
 
 from __future__ import annotations
@@ -74,6 +75,7 @@ def split_ms(result: RunResult, emu: dict[str, float]) -> dict[str, float]:
         "driver_wait": d["wait_ms"],
         "cpu_driver": d["cpu_ms"],
         "cpu_emulator": emu.get("cpu_ms", 0.0),
+        "cpu_truth_writer": emu.get("cpu_writer_ms", 0.0),
     }
 
 
