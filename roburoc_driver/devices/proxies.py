@@ -8,6 +8,7 @@ here).  ``Devices.snapshot()`` freezes the latest state of all of them for a tic
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -92,6 +93,9 @@ class Devices:
         self._received: set[int] = set()
         self._arrived = threading.Condition(self._lock)
         self._answers = 0  # SYNCs the emulator said it answered in full (batched link)
+        # The waiting loop's condition: a frame wakes the loop only when it completes it
+        # (a wake-up per frame is a thread switch and a GIL hand-over each, 16 a tick).
+        self._ready: Callable[[], bool] | None = None
         self.decode_errors = 0
 
     @property
@@ -108,7 +112,8 @@ class Devices:
         with self._arrived:
             self._values[node] = values
             self._received.add(node)
-            self._arrived.notify_all()
+            if self._ready is not None and self._ready():
+                self._arrived.notify_all()
 
     def on_answer(self) -> None:
         """Bus thread: the emulator has sent everything it answers one more SYNC with."""
@@ -125,7 +130,11 @@ class Devices:
             return nodes <= self._received or (answers is not None and self._answers >= answers)
 
         with self._arrived:
-            self._arrived.wait_for(done, timeout=max(timeout, 0.0))
+            self._ready = done
+            try:
+                self._arrived.wait_for(done, timeout=max(timeout, 0.0))
+            finally:
+                self._ready = None
             return nodes - self._received
 
     def snapshot(self) -> Snapshot:
