@@ -234,7 +234,12 @@ class BatchBus(can.BusABC):
         super().__init__(channel)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        frame = (msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.is_remote_frame)
+        self.send_frame(
+            (msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.is_remote_frame)
+        )
+
+    def send_frame(self, frame: Frame) -> None:
+        """:meth:`send` without a ``can.Message`` (the link carries tuples)."""
         with self._lock:
             if self._out is not None:
                 self._out.append(frame)

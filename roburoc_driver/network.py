@@ -20,6 +20,7 @@ import canopen
 from canopen.network import MessageListener
 from canopen.sdo.exceptions import SdoCommunicationError, SdoError
 
+from roburoc_driver.bus import BatchBus
 from roburoc_driver.errors import NetworkError
 from roburoc_driver.model.params import Params
 from roburoc_driver.protocol.nmt import (
@@ -155,6 +156,7 @@ class _TappedNetwork(canopen.Network):
     def __init__(self, bus: can.BusABC, tap: FrameTap) -> None:
         super().__init__(bus)
         self.tap = tap
+        self._link = bus if isinstance(bus, BatchBus) else None  # frames go as tuples
 
         self.lost: str | None = None  # why the bus went away (emulator killed, link down)
 
@@ -164,7 +166,11 @@ class _TappedNetwork(canopen.Network):
         if self.lost is not None:
             return  # a lost bus: the nodes fall silent and supervision stops the run
         try:
-            super().send_message(can_id, data, remote)
+            if self._link is not None:
+                self._link.send_frame((can_id, data, can_id > 0x7FF, remote))
+                self.check()  # what canopen's send_message checks: the bus thread's failure
+            else:
+                super().send_message(can_id, data, remote)
         except (OSError, can.CanError) as exc:
             self.bus_lost(exc)
 
