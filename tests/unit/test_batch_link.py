@@ -38,7 +38,17 @@ def _msg(i: int) -> can.Message:
     return can.Message(arbitration_id=0x181, data=i.to_bytes(2, "little"), is_extended_id=False)
 
 
-def test_a_slow_client_makes_a_blocking_hub_wait_and_loses_nothing():
+def _send(hub: Hub, how: str, i: int) -> None:
+    """As python-can sends (a message), or as the emulator's nodes do (a frame tuple)."""
+    if how == "message":
+        hub.send(_msg(i))
+    else:
+        msg = _msg(i)
+        hub.send_frame((msg.arbitration_id, bytes(msg.data), False, False))
+
+
+@pytest.mark.parametrize("how", ["message", "frame"])
+def test_a_slow_client_makes_a_blocking_hub_wait_and_loses_nothing(how):
     hub = Hub("test-hub-block", block_clients=True)
     client = can.Bus(interface="virtual", channel="test-hub-block", rx_queue_size=4)
     try:
@@ -46,7 +56,7 @@ def test_a_slow_client_makes_a_blocking_hub_wait_and_loses_nothing():
 
         def send() -> None:
             for i in range(10):
-                hub.send(_msg(i))
+                _send(hub, how, i)
             done.set()
 
         threading.Thread(target=send, daemon=True).start()
@@ -59,12 +69,13 @@ def test_a_slow_client_makes_a_blocking_hub_wait_and_loses_nothing():
         hub.shutdown()
 
 
-def test_a_realtime_hub_counts_what_a_slow_client_could_not_take():
+@pytest.mark.parametrize("how", ["message", "frame"])
+def test_a_realtime_hub_counts_what_a_slow_client_could_not_take(how):
     hub = Hub("test-hub-drop", block_clients=False)
     client = can.Bus(interface="virtual", channel="test-hub-drop", rx_queue_size=4)
     try:
         for i in range(10):
-            hub.send(_msg(i))
+            _send(hub, how, i)
         assert hub.dropped_for_clients == 6
     finally:
         client.shutdown()
