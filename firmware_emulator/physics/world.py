@@ -407,7 +407,10 @@ class World:
                     fx += f1 * d1[0] + f2 * d2[0]
                     fy += f1 * d1[1] + f2 * d2[1]
                     fz += f1 * d1[2] + f2 * d2[2]
-            out.append(Contact(n, math.sqrt(fx * fx + fy * fy + fz * fz)))  # not numpy: 3 floats
+            # numpy's dot, as np.linalg.norm computes it (bit for bit: the truth of before,
+            # tests/hil/test_tyre.py), without norm's Python-level checks
+            f = np.array([fx, fy, fz])
+            out.append(Contact(n, math.sqrt(float(f.dot(f)))))
         return out
 
     def truth(self) -> TruthState:
