@@ -42,7 +42,7 @@ from firmware_emulator.nodes.sensors import (
     UltrasonicFirmware,
 )
 from firmware_emulator.physics.world import World
-from firmware_emulator.truth_writer import TruthWriter
+from firmware_emulator.truth_writer import TruthWriter, TruthWriterProcess
 from roburoc_driver.bus import BusSpec, open_bus
 from roburoc_driver.errors import BusError, ConfigError
 from roburoc_driver.logs.mcap_log import Sink
@@ -100,12 +100,15 @@ class _Network(canopen.Network):
         self.gate = Gate(self)
         self.listeners = [self.gate]
         self.faults = faults  # --fault drop/delay/duplicate on every frame the nodes send
+        self._hub = bus if isinstance(bus, Hub) else None
 
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
         if can_id & NODE_ID_MASK in self._silenced and can_id != COB_SYNC:
             return
         if self.faults:
             self.faults.send(can_id, bytes(data), remote)
+        elif self._hub is not None:  # straight to the hub, no can.Message unless needed
+            self._hub.send_frame((can_id, bytes(data), can_id > 0x7FF, remote))
         else:
             super().send_message(can_id, data, remote)
 
@@ -135,8 +138,11 @@ class Emulator:
         # Lockstep: truth encoded on a writer thread while the tick waits for the next SYNC.
         # Realtime: written inline as before (there the physics thread has idle time of its
         # own, and one thread fewer competes with the SYNC answers for the GIL).
-        self.log: TruthWriter | TruthLog | None = None
-        if log_path:
+        # Lockstep without a live view: in a writer process, off the emulator's GIL.
+        self.log: TruthWriter | TruthWriterProcess | TruthLog | None = None
+        if log_path and self.clock is Clock.LOCKSTEP and live is None:
+            self.log = TruthWriterProcess(log_path)
+        elif log_path:
             log_file = TruthLog(log_path, live)
             self.log = TruthWriter(log_file) if self.clock is Clock.LOCKSTEP else log_file
         self._stop = threading.Event()
@@ -319,8 +325,11 @@ class Emulator:
                 split.firmware_s += t1 - t0
                 split.link_s += t2 - t1
                 period = self.nodes[0].sdo_value(0x1006) / 1e6  # set by the master, us
-                for _ in range(max(1, round(period / world.dt))):
+                n = max(1, round(period / world.dt))
+                for i in range(n):
+                    self.ctx.steps_to_sync = n - i
                     self._step()
+                self.ctx.steps_to_sync = 1
                 split.tick_done()
         except BaseException as exc:  # surface to the main thread, as a thread crash would
             log.exception("lockstep tick failed")
