@@ -3,14 +3,15 @@
 ``EqualRateController`` is the study's baseline: every wheel at the same rate ``v / r`` in
 cyclic synchronous velocity mode, the drives' velocity loops deciding the torques.
 
-``OptimalCrossingController`` drives in torque mode.  Each tick it rebuilds the planar
-configuration from the estimate (middle axle ``est.x``, middle pitch from its inclinometer,
-pitch joints from the pump node) and the terrain map, solves the optimal contact-force
-distribution (``solvers.forces``, fast solver, warm-started, torque limits) for quasi-static
-equilibrium plus the net forward force a speed PI asks for, and commands ``tau = r f_T``
-split equally between the left and right wheel of each module.  Folding the PI force into
-the equilibrium (instead of adding torques afterwards) keeps the distribution the optimal
-one: the torques are exactly ``r f_T`` of the solved forces.
+``OptimalCrossingController`` drives in torque mode (design: docs/crossing.md).  Each tick it
+fits the planar configuration to every measurement, finds the contacts on the map (two at the
+foot of a face), asks :meth:`~OptimalCrossingController.problem` for the equilibrium rows,
+sizes the speed loop's push along the rolling-compatible motion by the largest tractive
+effort the cones allow (a linear program on the same ``G``), solves the optimal distribution
+for it and commands ``tau = r sum f_T`` per module, split between its left and right wheel.
+Infeasible: the distribution of least cone violation.  A stall supervisor releases the push
+when the ground speed stays at zero.  Its parts: ``crossing_model`` (contacts, the fit) and
+``crossing_lp`` (the linear programs).
 
 Both hold their own crossing speed instead of the planner's: the ultrasonic ranger sees a
 mapped step as an obstacle and would hold the robot in front of it.  They brake for the
@@ -19,101 +20,47 @@ path's end from ``ref.s`` and stop when ``ref.done``.
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import brentq
 
-from roburoc_driver.errors import ConfigError
+from roburoc_driver.control.crossing_lp import ContactLimits, least_violation, tractive_effort
+from roburoc_driver.control.crossing_model import (
+    FitWeights,
+    body_jacobians,
+    fit_configuration,
+    profile_polyline,
+    terrain_contacts,
+)
+from roburoc_driver.control.crossing_params import (  # re-exported: the crossing's parameters
+    CrossingParams,
+    SpeedSchedule,
+    crossing_params,
+    scene_profile,
+)
 from roburoc_driver.model.kinetostatics import (
     PlanarConfig,
+    PlanarContacts,
     PlanarGeometry,
-    Profile,
-    Step,
-    contacts_on_profile,
     default_weight,
     equilibrium,
-    joints_and_axles,
 )
-from roburoc_driver.model.params import Params, build_section, extra_section
+from roburoc_driver.model.params import Params
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.planning.paths import Path
 from roburoc_driver.solvers import forces_fast
 from roburoc_driver.solvers.forces import ForceDistributionError, optimal_contact_forces
-from roburoc_driver.vocabulary import Command, DriveMode, Estimate, Reference
+from roburoc_driver.vocabulary import Command, DriveMode, Estimate, PumpMode, Reference
 
-STATUS_OPTIMAL = 0.0  # Command.info["status"]: numbers, the log takes floats only
-STATUS_INFEASIBLE = 1.0
-STATUS_ERROR = 2.0  # solver raised (malformed input, reference failure)
-
-FALLBACK_NONE = 0.0  # Command.info["fallback"]
-FALLBACK_RELAXED_MU = 1.0  # infeasible at mu: optimum for a larger mu (info "mu_used")
-FALLBACK_HOLD = 2.0  # infeasible even relaxed: last feasible f_T held, decaying
-FALLBACK_EQUAL = 3.0  # infeasible, nothing feasible yet: equal torques from the PI alone
-# Where the map's mu admits no distribution (a wheel lifting onto a corner needs more grip
-# than there is), pure equilibrium would hold the robot still against the face; the optimum
-# for a larger mu still pushes forward and spreads the demand over the wheels that grip.
-RELAX_MU = (1.5, 2.5, 4.0)
-
-
-@dataclass(frozen=True)
-class CrossingParams:
-    """[obstacle] in the parameter file; defaults are the single place they are defined."""
-
-    speed: float = 0.3  # m/s, quasi-static crossing speed (study: slow crossing)
-    accel: float = 0.3  # m/s^2, ramp of the speed reference and braking for the end
-    speed_kp: float = 300.0  # N per m/s of speed error, net forward force
-    speed_ki: float = 300.0  # N per m of integrated speed error
-    integral_max: float = 400.0  # N, anti-windup clamp of the integral force
-    torque_margin: float = 0.9  # fraction of drive.peak_torque the optimiser may use
-    lift_gap: float = 0.02  # m, a wheel this far above the map carries no load
-    hold_decay: float = 0.98  # per tick, decay of held torques while infeasible
-
-    def validate(self, where: str) -> None:
-        for name in ("speed", "accel", "integral_max", "lift_gap"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"{where}: {name} must be > 0")
-        for name in ("speed_kp", "speed_ki"):
-            if not getattr(self, name) >= 0:
-                raise ConfigError(f"{where}: {name} must be >= 0")
-        for name in ("torque_margin", "hold_decay"):
-            if not 0 < getattr(self, name) <= 1:
-                raise ConfigError(f"{where}: {name} must be in (0, 1]")
-
-
-def crossing_params(params: Params) -> CrossingParams:
-    section, where = extra_section(params, "obstacle")
-    if section is None:
-        return CrossingParams()
-    # Keys left out keep their defaults: the section tunes, it need not restate.
-    p = build_section(CrossingParams, {**dataclasses.asdict(CrossingParams()), **section}, where)
-    p.validate(where)
-    return p
-
-
-def scene_profile(scene: Scene | None) -> Profile:
-    """The terrain map in the planar model's terms: the scene's ground (exact corners for a
-    step); flat ground without a scene."""
-    return Step(0.0) if scene is None else scene.ground
-
-
-class _SpeedSchedule:
-    """Own crossing-speed reference: ramp up, brake for the path's end, stop when done."""
-
-    def __init__(self, path: Path, cp: CrossingParams) -> None:
-        self.length, self.cp, self.v = path.length, cp, 0.0
-
-    def next(self, ref: Reference, dt: float) -> float:
-        if ref.done:
-            self.v = 0.0
-            return 0.0
-        remaining = max(self.length - ref.s, 0.0)
-        target = min(self.cp.speed, max(math.sqrt(2 * self.cp.accel * remaining), 0.05))
-        dv = self.cp.accel * dt
-        self.v += max(-dv, min(dv, target - self.v))
-        return self.v
+__all__ = [
+    "CrossingParams",
+    "crossing_params",
+    "scene_profile",
+    "EqualRateController",
+    "OptimalCrossingController",
+]
 
 
 class EqualRateController:
@@ -124,7 +71,7 @@ class EqualRateController:
     def __init__(self, params: Params, path: Path) -> None:
         self.p = params
         self.dt = 1.0 / params.loop.rate_hz
-        self.schedule = _SpeedSchedule(path, crossing_params(params))
+        self.schedule = SpeedSchedule(path, crossing_params(params))
 
     def step(self, est: Estimate, ref: Reference) -> Command:
         v = self.schedule.next(ref, self.dt)
@@ -134,8 +81,44 @@ class EqualRateController:
         return Command(DriveMode.CSV, (rate,) * 6, info={"v": v})
 
 
+STATUS_OPTIMAL = 0.0  # Command.info["status"]: numbers, the log takes floats only
+STATUS_INFEASIBLE = 1.0  # no distribution inside the cones: the least violation one
+STATUS_ERROR = 2.0  # no usable measurement, or no distribution balances the robot at all
+
+FALLBACK_NONE = 0.0  # Command.info["fallback"]
+FALLBACK_LEAST_VIOLATION = 1.0  # infeasible: the distribution of least cone violation
+FALLBACK_HOLD = 2.0  # bad estimate or unbalanced: last tick's torques held (one tick each)
+
+
+@dataclass
+class _Supervisor:
+    """Stall supervisor state: progress along the motion, releases and the effort share."""
+
+    share: float
+    progress: float = 0.0  # m, integrated ground progress along the motion
+    history: deque = field(default_factory=deque)  # (t, progress) over the window
+    pushing_since: float = math.inf  # t the push (re)started
+    release_until: float = -math.inf
+    stalls: int = 0
+
+
+@dataclass(frozen=True)
+class Solved:
+    """One tick's contact problem and its answer (for subclasses and the log): ``G`` columns
+    are the primary contacts' (front, middle, rear; two per contact) then ``extra``'s."""
+
+    G: np.ndarray
+    g: np.ndarray
+    f: np.ndarray
+    wheel_of: np.ndarray  # (k,) wheel of each contact
+    extra: tuple[int, ...]  # wheels with a second contact, in column order after the primary
+
+
 class OptimalCrossingController:
-    """Optimal contact-force distribution in torque mode (see the module docstring)."""
+    """Optimal contact-force distribution in torque mode (module docstring, docs/crossing.md).
+
+    Subclasses (``optimal-active``) override :meth:`problem` (the equilibrium rows) and
+    :meth:`pump` (the pump command); both are called from :meth:`step`."""
 
     mode = DriveMode.CST
 
@@ -146,122 +129,274 @@ class OptimalCrossingController:
         self.geom = PlanarGeometry.from_params(params)
         self.scene = scene
         self.profile = scene_profile(scene)
+        self.poly = profile_polyline(self.profile)
         self.w = default_weight(self.geom)
         self.peak = params.drive.peak_torque
-        # Two wheels per planar contact, each below the margin of its peak torque.
-        self.f_t_max = 2.0 * self.cp.torque_margin * self.peak / self.geom.r
-        self.schedule = _SpeedSchedule(path, self.cp)
+        # Both wheels of a module at the margin of their peak torque, per planar wheel.
+        self.t_max = 2.0 * self.cp.torque_margin * self.peak / self.geom.r
+        self.inertia_y = params.mass.module_inertia[1]
+        self.weights = FitWeights(
+            self.cp.fit_sigma_x,
+            self.cp.fit_sigma_inclinometer,
+            self.cp.fit_sigma_joint,
+            self.cp.fit_sigma_penetration,
+            self.cp.fit_sigma_lift,
+        )
+        self.schedule = SpeedSchedule(path, self.cp)
         forces_fast.warm_up()  # compile (or load) the kernel now, not in the first tick
-        self.integral = 0.0  # N, integral part of the PI force (explicit state)
-        self.warm: np.ndarray | None = None  # last optimal f (6,), warm start
-        self.last_ft: np.ndarray | None = None  # last feasible f_T per module (3,)
+        self.integral = 0.0  # N, integral part of the speed loop (explicit state)
+        self.fit: PlanarConfig | None = None  # last fitted configuration
+        self.fit_t = math.nan
+        self.speed = 0.0  # m/s, filtered ground speed along the motion
+        self.warm: np.ndarray | None = None  # last optimal f, warm start
+        self.last_wheels: tuple[float, ...] = (0.0,) * 6
+        self.sup = _Supervisor(self.cp.effort_share)
+        self.solved: Solved | None = None
+        self.motion: np.ndarray | None = None  # last rolling-compatible motion d
+        self.motion_wheel_speeds = np.ones(3)  # wheel-centre speeds along it (fastest 1)
 
-    # --- model from the estimate ---------------------------------------------------------
+    # --- the two overridable parts ---------------------------------------------------------
+    def problem(self, cfg: PlanarConfig, contacts: PlanarContacts) -> tuple[np.ndarray, np.ndarray]:
+        """Equilibrium rows ``(G, g)`` the distribution must satisfy, two columns per contact
+        of ``contacts``: passive pitch (pump off) by default."""
+        return equilibrium(self.geom, cfg, contacts, pitch_passive=True)
+
+    def pump(self, est: Estimate, cfg: PlanarConfig, f: np.ndarray) -> tuple[PumpMode, float]:
+        """The pump command ``(mode, target)`` for the solved ``f`` (layout: ``self.solved``);
+        passive by default."""
+        return PumpMode.PASSIVE, 0.0
+
+    # --- model from the estimate -----------------------------------------------------------
+    def measurements(self, est: Estimate) -> np.ndarray:
+        """``(x, pitch_F, pitch_M, pitch_R, q_front, q_rear)`` of the estimate."""
+        return np.array([est.x, *est.pitch, *est.joint_pitch], dtype=float)
+
     def configuration(self, est: Estimate) -> PlanarConfig:
-        """Measured angles at ``est.x``; the height puts two wheels on the map.
+        """The configuration fitted to every measurement (``crossing_model``), warm from the
+        last tick's fit."""
+        cfg, _ = fit_configuration(
+            self.geom, self.profile, self.measurements(est), self.weights, self.fit, self.poly
+        )
+        return cfg
 
-        Two, not all: against a face a few centimetres of error in ``est.x`` (or tyre
-        compression) make the model's wheel overlap the corner, and lifting the whole robot
-        clear of it would leave the other wheels floating.  The overlapping wheel keeps the
-        corner's normal, which is where its load goes."""
-        pitch = float(est.pitch[1])
-        qf, qr = (float(q) for q in est.joint_pitch)
-        geom, prof = self.geom, self.profile
+    def contact_mu(self, x: float) -> float:
+        return self.p.physics.ground_mu if self.scene is None else self.scene.mu_at(x)
 
-        def clearance(z: float) -> float:  # middle of the three gaps; increasing in z
-            gaps = contacts_on_profile(geom, prof, PlanarConfig(est.x, z, pitch, qf, qr)).gaps
-            return float(np.sort(gaps)[1])
-
-        z0 = prof.height(est.x) + geom.r
-        lo, hi = z0 - 1.0, z0 + 1.0
-        try:
-            z = brentq(clearance, lo, hi, xtol=1e-6)
-        except ValueError:  # no sign change: far off the map; keep the flat guess
-            z = z0
-        return PlanarConfig(float(est.x), float(z), pitch, qf, qr)
-
-    def mu(self, cfg: PlanarConfig) -> float:
-        if self.scene is None:
-            return self.p.physics.ground_mu
-        _, axles = joints_and_axles(self.geom, cfg)
-        return min(self.scene.mu_at(float(c[0])) for c in axles)
-
-    def _solve(
-        self, G: np.ndarray, g: np.ndarray, mu: float, loaded: np.ndarray
-    ) -> tuple[np.ndarray | None, float, int, float]:
-        """Optimal f (6,) over the loaded contacts (others zero): (f or None, status, iters,
-        solve time)."""
-        cols = np.repeat(loaded, 2)
-        ws = None if self.warm is None else self.warm[cols]
-        try:
-            sol = optimal_contact_forces(
-                G[:, cols], g, mu, self.w, warm_start=ws, f_t_max=self.f_t_max
-            )
-        except (ForceDistributionError, ValueError):
-            return None, STATUS_ERROR, 0, 0.0
-        if not sol.ok:  # infeasible, unbounded or out of iterations: no distribution to use
-            return None, STATUS_INFEASIBLE, sol.iterations, sol.solve_time_s
-        f = np.zeros(6)
-        f[cols] = sol.f
-        return f, STATUS_OPTIMAL, sol.iterations, sol.solve_time_s
-
-    # --- the tick ------------------------------------------------------------------------
-    def step(self, est: Estimate, ref: Reference) -> Command:
-        v = self.schedule.next(ref, self.dt)  # 0 once done: the PI then brakes to a stop
-        err = v - est.u if math.isfinite(est.u) else 0.0
-        f_pi = self.cp.speed_kp * err + self.integral
-        cfg = self.configuration(est)
-        contacts = contacts_on_profile(self.geom, self.profile, cfg)
-        loaded = contacts.gaps < self.cp.lift_gap
-        if loaded.sum() < 2:  # airborne or off the map: no distribution to speak of
+    def _assemble(self, cfg: PlanarConfig) -> tuple[np.ndarray, np.ndarray, int, list]:
+        """(G, g, number of primary contacts, contacts as (wheel, x, second?)): the loaded
+        wheels' primary contacts first, then their second contacts."""
+        wc = terrain_contacts(self.geom, self.profile, cfg, self.cp.foot_gap, self.poly)
+        loaded = wc.primary.gaps < self.cp.lift_gap
+        if loaded.sum() < 2:  # airborne or off the map: take all three as touching
             loaded = np.ones(3, dtype=bool)
-        G, g = equilibrium(self.geom, cfg, contacts, pitch_passive=True)
-        mu = self.mu(cfg)
-        g_move = g.copy()
-        g_move[0] += f_pi  # net forward force on top of quasi-static equilibrium
-        f, status, iters, t_solve = self._solve(G, g_move, mu, loaded)
-        fallback, mu_used = FALLBACK_NONE, mu
-        for k in RELAX_MU if f is None else ():
-            mu_used = k * mu
-            f, _, it2, t2 = self._solve(G, g_move, mu_used, loaded)
-            iters, t_solve = iters + it2, t_solve + t2
-            if f is not None:
-                fallback = FALLBACK_RELAXED_MU
-                break
-        if f is not None:  # anti-windup: integrate only while the asked force is deliverable
-            self.integral += self.cp.speed_ki * err * self.dt
-            self.integral = max(-self.cp.integral_max, min(self.cp.integral_max, self.integral))
-        if f is not None:
-            self.warm = f
-            ft = f[0::2].copy()
-            self.last_ft = ft
-        elif self.last_ft is not None:
-            fallback = FALLBACK_HOLD
-            self.last_ft = self.last_ft * self.cp.hold_decay
-            ft = self.last_ft.copy()
-        else:  # no distribution yet: an equal share of the PI force, within the limit
-            fallback = FALLBACK_EQUAL
-            ft = np.full(3, max(-self.f_t_max, min(self.f_t_max, f_pi / 3.0)))
-        r = self.geom.r
-        # No clamp here: the solver's torque limit keeps every distribution within
-        # torque_margin x peak, so what the log shows is what the optimiser chose.
-        per_wheel = 0.5 * r * ft
-        per_wheel = np.where(np.isfinite(per_wheel), per_wheel, 0.0)
-        wheels = tuple(float(t) for t in np.repeat(per_wheel, 2))  # FL FR ML MR RL RR
-        fn = f[1::2] if f is not None else np.zeros(3)
-        info = {
-            "v": v,
-            "f_pi": f_pi,
-            "status": status,
-            "fallback": fallback,
-            "solve_ms": 1e3 * t_solve,
-            "iterations": float(iters),
-            "mu": mu,
-            "mu_used": mu_used,
-            "z": cfg.z,
-        }
-        for name, a, b in zip(("front", "middle", "rear"), ft, fn, strict=True):
-            info[f"f_T_{name}"] = float(a)
-            info[f"f_N_{name}"] = float(b)
-        info = {k: (float(x) if math.isfinite(x) else 0.0) for k, x in info.items()}
+        G0, g = self.problem(cfg, wc.primary)
+        cols, contacts = [], []
+        for i in np.flatnonzero(loaded):
+            cols.append(G0[:, 2 * i : 2 * i + 2])
+            contacts.append((int(i), float(wc.primary.points[i, 0]), False))
+        for i, point, normal, gap in wc.extra:
+            if loaded[i]:
+                Gi, _ = self.problem(cfg, wc.with_contact(i, normal, gap))
+                cols.append(Gi[:, 2 * i : 2 * i + 2])
+                contacts.append((i, float(point[0]), True))
+        return np.hstack(cols), np.asarray(g, dtype=float), int(loaded.sum()), contacts
+
+    def _motion(self, cfg: PlanarConfig, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rolling-compatible motion ``d`` over G's rows (every primary contact keeps touching:
+        ``normals^T d = 0``; the least violating one if none), scaled so the fastest wheel
+        centre moves at 1 m/s, forward; and ``b = M d / d^T M d``: the wrench of one newton of
+        tractive effort along it."""
+        n = normals.shape[0]
+        _, _, vt = np.linalg.svd(normals.T, full_matrices=True)
+        d = vt[-1]
+        jac = body_jacobians(self.geom, cfg, self.inertia_y)
+        d4 = np.zeros(4)
+        d4[:n] = d
+        d = d / max(float(jac.wheel_speeds(d4).max()), 1e-9)
+        d = d if d[0] >= 0 else -d
+        d4[:] = 0.0
+        d4[:n] = d
+        self.motion, self.motion_wheel_speeds = d, jac.wheel_speeds(d4)
+        M = jac.M[:n, :n]
+        return d, M @ d / float(d @ M @ d)
+
+    # --- ground speed and the stall supervisor ---------------------------------------------
+    def _ground_speed(self, est: Estimate, cfg: PlanarConfig, d: np.ndarray) -> float:
+        """Rate of the fitted configuration projected on the motion (M-weighted), low-pass
+        filtered; also integrates the progress for the stall supervisor."""
+        if self.fit is not None and math.isfinite(self.fit_t) and est.t > self.fit_t:
+            h = est.t - self.fit_t
+            dq = np.array(
+                [
+                    cfg.x - self.fit.x,
+                    cfg.z - self.fit.z,
+                    cfg.pitch - self.fit.pitch,
+                    0.5 * ((cfg.q_front - self.fit.q_front) - (cfg.q_rear - self.fit.q_rear)),
+                ]
+            )[: len(d)]
+            M = body_jacobians(self.geom, cfg, self.inertia_y).M[: len(d), : len(d)]
+            ds = float(d @ M @ dq) / float(d @ M @ d)
+            a = min(1.0, h / self.cp.speed_filter_s)
+            self.speed += a * (ds / h - self.speed)
+            self.sup.progress += ds
+        return self.speed
+
+    def _spinning(self, est: Estimate, speed: float) -> bool:
+        """The wheels' rims run ahead of the ground: mean over the wheels of rim speed minus
+        the speed their centres have along the motion exceeds ``spin_margin``."""
+        if self.fit is None or self.motion is None:
+            return False
+        centre = abs(speed) * self.motion_wheel_speeds
+        rim = self.geom.r * np.abs(np.asarray(est.wheel_speeds, dtype=float))
+        excess = rim.reshape(3, 2).mean(axis=1) - centre
+        return bool(np.isfinite(excess).all() and excess.mean() > self.cp.spin_margin)
+
+    def _supervise(self, t: float, v: float, pushing: bool, spinning: bool) -> bool:
+        """True while the push is released.  A stall: the schedule asks for motion, the push
+        has been on for a whole window, the progress in it is below ``stall_gain`` and the
+        tyres spin (a push the ground does not take: release it so they grip again; a wheel
+        stuck without spinning needs more push, which the speed loop gives)."""
+        cp, s = self.cp, self.sup
+        s.history.append((t, s.progress))
+        while s.history and s.history[0][0] < t - cp.stall_window_s:
+            s.history.popleft()
+        if t < s.release_until:
+            return True
+        if not pushing or v < 0.5 * cp.speed:
+            s.pushing_since = math.inf
+            return False
+        s.pushing_since = min(s.pushing_since, t)
+        gained = s.progress - s.history[0][1]
+        stalled = t - s.pushing_since >= cp.stall_window_s and gained < cp.stall_gain
+        if stalled and spinning:
+            s.stalls += 1
+            s.release_until = t + cp.release_s
+            s.share = max(cp.share_floor, s.share * cp.stall_backoff)
+            s.pushing_since = math.inf
+            self.integral = 0.0
+            return True
+        return False
+
+    # --- the tick --------------------------------------------------------------------------
+    def _limits(self, contacts: list) -> ContactLimits:
+        mu = min(self.contact_mu(x) for _, x, _ in contacts)  # one mu: the barrier takes one
+        fn_max = 10.0 * self.geom.total_mass * self.geom.gravity
+        wheel_of = np.array([w for w, _, _ in contacts])
+        return ContactLimits(np.full(len(contacts), mu), wheel_of, np.full(3, self.t_max), fn_max)
+
+    def _distribute(
+        self,
+        G: np.ndarray,
+        g: np.ndarray,
+        b: np.ndarray,
+        lim: ContactLimits,
+        F: float,
+        feasible: bool,
+    ) -> tuple[np.ndarray | None, float, float, dict[str, float]]:
+        """(f or None, status, the push carried, solver figures): the optimum of Psi for
+        ``g + b F`` when ``feasible``, else (or when the solver finds none) the least
+        violation distribution with a push up to ``F``.  None: not even that (no
+        non-negative normal forces balance the robot within the torques)."""
+        stats = {"solve_ms": 0.0, "iterations": 0.0, "violation": 0.0}
+        if feasible:
+            ws = self.warm if self.warm is not None and self.warm.shape == (G.shape[1],) else None
+            try:
+                sol = optimal_contact_forces(
+                    G, g + b * F, float(lim.mu[0]), self.w, warm_start=ws,
+                    limits=(lim.torque_rows(), lim.t_max),
+                )  # fmt: skip
+                stats["solve_ms"], stats["iterations"] = 1e3 * sol.solve_time_s, sol.iterations
+                if sol.ok:
+                    self.warm = sol.f
+                    return sol.f, STATUS_OPTIMAL, F, stats
+            except (ForceDistributionError, ValueError):
+                pass
+        lv = least_violation(G, g, b, lim, push_max=max(F, 0.0))
+        if lv is None:
+            return None, STATUS_ERROR, 0.0, stats
+        stats["violation"] = lv.violation
+        return lv.f, STATUS_INFEASIBLE, lv.F, stats
+
+    def _hold(self, v: float) -> Command:
+        info = {"v": v, "status": STATUS_ERROR, "fallback": FALLBACK_HOLD}
+        wheels, self.last_wheels = self.last_wheels, (0.0,) * 6  # held for one tick only
         return Command(DriveMode.CST, wheels, info=info)
+
+    def _effort(
+        self, G: np.ndarray, g: np.ndarray, b: np.ndarray, lim: ContactLimits, F_pi: float
+    ) -> tuple[float, float, float, bool]:
+        """(demand, largest and smallest feasible effort, demand within them): the speed
+        loop's effort clamped to the effort share of what the cones give."""
+        hi = tractive_effort(G, g, b, lim, +1.0)
+        if hi is None:  # not even standing still is inside the cones
+            return (max(F_pi, 0.0), -math.inf, math.inf, False)
+        share = self.sup.share
+        upper = share * hi.F if hi.F > 0 else -math.inf
+        lower = 0.0
+        if F_pi < 0:
+            lo = tractive_effort(G, g, b, lim, -1.0)
+            lower = share * lo.F if lo is not None and lo.F < 0 else 0.0
+        if upper == -math.inf:  # standing is feasible, pushing is not: the least violation
+            return (max(F_pi, 0.0), hi.F, lower, False)
+        return (min(max(F_pi, lower), upper), hi.F, lower, lower < F_pi < upper)
+
+    def step(self, est: Estimate, ref: Reference) -> Command:
+        v = self.schedule.next(ref, self.dt)  # 0 once done: the loop then brakes to a stop
+        meas = self.measurements(est)
+        if not (np.isfinite(meas).all() and math.isfinite(est.t)):
+            return self._hold(v)
+        cfg, rms = fit_configuration(
+            self.geom, self.profile, meas, self.weights, self.fit, self.poly
+        )
+        G, g, n_primary, contacts = self._assemble(cfg)
+        Gp = G[:, : 2 * n_primary]
+        d, b = self._motion(cfg, Gp[:, 1::2])
+        speed = self._ground_speed(est, cfg, d)
+        self.fit, self.fit_t = cfg, est.t
+        cp = self.cp
+        err = v - speed
+        F_pi = cp.speed_kp * err + self.integral
+        spinning = self._spinning(est, speed)
+        released = self._supervise(est.t, v, F_pi > 0.0, spinning)
+        if released or F_pi <= 0.0 and n_primary < len(contacts):
+            # Standing (released, or braking at the foot of a face): every contact carries
+            # load, the second ones at the foot too; no push.
+            lim = self._limits(contacts)
+            F_dem, F_max, inside = 0.0, math.nan, False
+            f, status, F_used, stats = self._distribute(G, g, b, lim, 0.0, True)
+        else:
+            # Moving along d: a second contact separates (it unloads at lift-off), so the
+            # push is carried by the contacts that stay, sized by their cones.
+            contacts = contacts[:n_primary]
+            lim = self._limits(contacts)
+            F_dem, F_max, _, inside = self._effort(Gp, g, b, lim, F_pi)
+            G = Gp
+            f, status, F_used, stats = self._distribute(G, g, b, lim, F_dem, F_max > 0)
+        if inside and status == STATUS_OPTIMAL:  # anti-windup: integrate while deliverable
+            self.integral += cp.speed_ki * err * self.dt
+            self.integral = max(-cp.integral_max, min(cp.integral_max, self.integral))
+        if f is None:
+            return self._hold(v)
+        return self._command(est, cfg, v, G, g, f, lim, contacts, {
+            "v": v, "ground_speed": speed, "F_pi": F_pi, "F_demand": F_used, "F_max": F_max,
+            "share": self.sup.share, "status": status, "stalls": float(self.sup.stalls),
+            "released": float(released), "spinning": float(spinning), "fit_rms": rms, **stats,
+        })  # fmt: skip
+
+    def _command(self, est, cfg, v, G, g, f, lim, contacts, info) -> Command:  # noqa: ANN001
+        wheel_of = lim.wheel_of
+        self.solved = Solved(G, g, f, wheel_of, tuple(w for w, _, e in contacts if e))
+        ft = np.array([f[0::2][wheel_of == i].sum() for i in range(3)])
+        fn = np.array([f[1::2][wheel_of == i].sum() for i in range(3)])
+        per_wheel = 0.5 * self.geom.r * ft  # within the limit: the solver's or the LP's bound
+        wheels = tuple(float(t) for t in np.repeat(per_wheel, 2))  # FL FR ML MR RL RR
+        self.last_wheels = wheels
+        pump_mode, pump_target = self.pump(est, cfg, f)
+        status = info["status"]
+        info["fallback"] = FALLBACK_NONE if status == STATUS_OPTIMAL else FALLBACK_LEAST_VIOLATION
+        info.update(contacts=float(len(contacts)), mu=float(lim.mu[0]), x_fit=cfg.x, z=cfg.z)
+        for name, a, c in zip(("front", "middle", "rear"), ft, fn, strict=True):
+            info[f"f_T_{name}"] = float(a)
+            info[f"f_N_{name}"] = float(c)
+        info = {k: (float(x) if math.isfinite(x) else 0.0) for k, x in info.items()}
+        return Command(DriveMode.CST, wheels, pump_mode, pump_target, info=info)
