@@ -33,7 +33,6 @@ from roburoc_driver.model.kinetostatics import (
 )
 
 FAR = 1.0e4  # m, the polyline's ends
-SECOND_CONTACT_COS = math.cos(math.radians(30.0))  # a second contact's normal differs more
 SAME_POINT = 1e-3  # m: two segments' nearest points closer than this are one contact (a corner)
 
 
@@ -118,12 +117,13 @@ def terrain_contacts(
                 continue
             if dist[j] <= 0 or any(float(np.hypot(*(pts[j] - e[1]))) < SAME_POINT for e in extra):
                 continue
-            n_j = (c - pts[j]) / dist[j]
-            # A convex corner beside the tyre is no second contact: its normal is close to
-            # the first one's.  At the foot of a face the two are ~90 degrees apart.
-            if float(n_j @ normals[-1]) > SECOND_CONTACT_COS:
+            # A neighbour whose nearest point is the vertex it shares with the first segment
+            # is a convex corner behind (or below) the tyre, not a second contact: a wheel on
+            # top of a step just past its edge.  At the foot of a face neither nearest point
+            # is the shared vertex (ground and face, or ground and the face's top corner).
+            if abs(j - best) == 1 and np.hypot(*(pts[j] - poly[max(j, best)])) < SAME_POINT:
                 continue
-            extra.append((i, pts[j].copy(), n_j, float(dist[j] - r)))
+            extra.append((i, pts[j].copy(), (c - pts[j]) / dist[j], float(dist[j] - r)))
     primary = PlanarContacts(axles, np.array(normals), np.array(gaps), r)
     return WheelContacts(primary, tuple(extra))
 

@@ -40,10 +40,10 @@ class CrossingParams:
     share_floor: float = 0.5  # the effort share never falls below this
     spin_margin: float = 0.1  # m/s, rims ahead of the ground by this much: the tyres spin
     fit_sigma_x: float = 0.03  # m, the filter's x in the configuration fit
-    fit_sigma_inclinometer: float = 0.01  # rad, a module's pitch in the fit
+    fit_sigma_inclinometer: float = 0.003  # rad, a module's pitch in the fit
     fit_sigma_joint: float = 0.005  # rad, a pump joint angle in the fit
     fit_sigma_penetration: float = 0.003  # m, a wheel inside the map
-    fit_sigma_lift: float = 0.03  # m, a wheel above the map
+    fit_sigma_lift: float = 0.005  # m, a wheel above the map (passive coupling keeps all down)
 
     def validate(self, where: str) -> None:
         positive = ("speed", "accel", "integral_max", "lift_gap", "foot_gap", "speed_filter_s")

@@ -104,11 +104,14 @@ class _Supervisor:
 
 @dataclass(frozen=True)
 class Solved:
-    """One tick's contact problem and its answer (for subclasses and the log): ``G`` columns
-    are the primary contacts' (front, middle, rear; two per contact) then ``extra``'s."""
+    """One tick's contact problem and its answer (for subclasses and tests): ``G`` has two
+    columns per contact, the loaded wheels' primary contacts (front to rear) first, then
+    their second contacts (at the foot of a face, while standing); ``wheel_of`` names each
+    contact's wheel."""
 
     G: np.ndarray
     g: np.ndarray
+    b: np.ndarray  # wrench per newton of push: G f = g + b F (info "F_demand")
     f: np.ndarray
     wheel_of: np.ndarray  # (k,) wheel of each contact
     extra: tuple[int, ...]  # wheels with a second contact, in column order after the primary
@@ -377,15 +380,15 @@ class OptimalCrossingController:
             self.integral = max(-cp.integral_max, min(cp.integral_max, self.integral))
         if f is None:
             return self._hold(v)
-        return self._command(est, cfg, v, G, g, f, lim, contacts, {
+        return self._command(est, cfg, v, (G, g, b), f, lim, contacts, {
             "v": v, "ground_speed": speed, "F_pi": F_pi, "F_demand": F_used, "F_max": F_max,
             "share": self.sup.share, "status": status, "stalls": float(self.sup.stalls),
             "released": float(released), "spinning": float(spinning), "fit_rms": rms, **stats,
         })  # fmt: skip
 
-    def _command(self, est, cfg, v, G, g, f, lim, contacts, info) -> Command:  # noqa: ANN001
+    def _command(self, est, cfg, v, rows, f, lim, contacts, info) -> Command:  # noqa: ANN001
         wheel_of = lim.wheel_of
-        self.solved = Solved(G, g, f, wheel_of, tuple(w for w, _, e in contacts if e))
+        self.solved = Solved(*rows, f, wheel_of, tuple(w for w, _, e in contacts if e))
         ft = np.array([f[0::2][wheel_of == i].sum() for i in range(3)])
         fn = np.array([f[1::2][wheel_of == i].sum() for i in range(3)])
         per_wheel = 0.5 * self.geom.r * ft  # within the limit: the solver's or the LP's bound
