@@ -150,7 +150,7 @@ def test_tractive_effort_matches_a_cvxpy_lp_on_random_problems():
             prob = cp.Problem(cp.Maximize(sense * F), cons)
             prob.solve(solver=cp.CLARABEL)
             assert ours is not None and prob.status == "optimal"
-            assert ours.F == pytest.approx(F.value, rel=1e-5, abs=1e-3)
+            assert pytest.approx(F.value, rel=1e-5, abs=1e-3) == ours.F
             # Its distribution delivers it inside the cones.
             np.testing.assert_allclose(G @ ours.f, g + b * ours.F, atol=1e-5 * np.abs(g).max())
             assert np.all(np.abs(ours.f[0::2]) <= lim.mu * ours.f[1::2] + 1e-6)
