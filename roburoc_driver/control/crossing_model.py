@@ -21,7 +21,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from roburoc_driver.model.kinetostatics import (
     PlanarConfig,
@@ -231,6 +230,40 @@ def fit_residuals(
     )
 
 
+FIT_STEPS = (1e-6, 1e-6, 1e-6, 1e-6, 1e-6)  # forward-difference steps (m, m, rad, rad, rad)
+
+
+def _gauss_newton(v0: np.ndarray, args: tuple, iters: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """Levenberg-Marquardt with forward differences on the 5 unknowns (the residuals are
+    piecewise smooth: kinks where a wheel meets a corner).  A step is taken only when it
+    lowers the sum of squares; from the last tick's fit one or two steps usually do."""
+    v = np.array(v0, dtype=float)
+    r = fit_residuals(v, *args)
+    cost, lam = float(r @ r), 1e-3
+    for _ in range(iters):
+        J = np.empty((r.size, v.size))
+        for k, h in enumerate(FIT_STEPS):
+            e = v.copy()
+            e[k] += h
+            J[:, k] = (fit_residuals(e, *args) - r) / h
+        A, grad = J.T @ J, J.T @ r
+        while True:
+            step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), -grad)
+            v_new = v + step
+            r_new = fit_residuals(v_new, *args)
+            c_new = float(r_new @ r_new)
+            if c_new < cost or lam > 1e8:
+                break
+            lam *= 10.0
+        if c_new >= cost:
+            break
+        v, r, converged = v_new, r_new, cost - c_new < 1e-12 * (1.0 + cost)
+        cost, lam = c_new, max(lam / 10.0, 1e-9)
+        if converged or float(np.abs(step).max()) < 1e-9:
+            break
+    return v, r
+
+
 def fit_configuration(
     geom: PlanarGeometry,
     profile: Profile,
@@ -248,16 +281,7 @@ def fit_configuration(
     else:
         v0 = np.array([guess.x, guess.z, guess.pitch, guess.q_front, guess.q_rear])
         v0[0] += np.clip(meas[0] - v0[0], -0.05, 0.05)  # follow the filter's move
-    sol = least_squares(
-        fit_residuals,
-        v0,
-        args=(geom, profile, meas, w, poly),
-        method="lm",
-        x_scale=np.array([0.05, 0.01, 0.01, 0.01, 0.01]),
-        xtol=1e-10,
-        ftol=1e-10,
-        max_nfev=200,
-    )
-    x, z, ph, qf, qr = (float(a) for a in sol.x)
-    rms = float(np.sqrt(np.mean(sol.fun**2)))
+    v, res = _gauss_newton(v0, (geom, profile, meas, w, poly))
+    x, z, ph, qf, qr = (float(a) for a in v)
+    rms = float(np.sqrt(np.mean(res**2)))
     return PlanarConfig(x, z, ph, qf, qr), rms

@@ -85,6 +85,11 @@ STATUS_OPTIMAL = 0.0  # Command.info["status"]: numbers, the log takes floats on
 STATUS_INFEASIBLE = 1.0  # no distribution inside the cones: the least violation one
 STATUS_ERROR = 2.0  # no usable measurement, or no distribution balances the robot at all
 
+# The largest tractive effort is re-solved once the configuration has moved this far (m or
+# rad in any coordinate) or the contacts changed: it varies smoothly, and the demand keeps
+# 1 - effort_share of it in reserve.
+EFFORT_REUSE = 0.005
+
 FALLBACK_NONE = 0.0  # Command.info["fallback"]
 FALLBACK_LEAST_VIOLATION = 1.0  # infeasible: the distribution of least cone violation
 FALLBACK_HOLD = 2.0  # bad estimate or unbalanced: last tick's torques held (one tick each)
@@ -155,6 +160,7 @@ class OptimalCrossingController:
         self.last_wheels: tuple[float, ...] = (0.0,) * 6
         self.sup = _Supervisor(self.cp.effort_share)
         self.solved: Solved | None = None
+        self._effort_cache: tuple | None = None  # (shape and mu, configuration, Effort)
         self.motion: np.ndarray | None = None  # last rolling-compatible motion d
         self.motion_wheel_speeds = np.ones(3)  # wheel-centre speeds along it (fastest 1)
 
@@ -326,11 +332,23 @@ class OptimalCrossingController:
         return Command(DriveMode.CST, wheels, info=info)
 
     def _effort(
-        self, G: np.ndarray, g: np.ndarray, b: np.ndarray, lim: ContactLimits, F_pi: float
+        self,
+        G: np.ndarray,
+        g: np.ndarray,
+        b: np.ndarray,
+        lim: ContactLimits,
+        F_pi: float,
+        cfg_vec: np.ndarray,
     ) -> tuple[float, float, float, bool]:
         """(demand, largest and smallest feasible effort, demand within them): the speed
         loop's effort clamped to the effort share of what the cones give."""
-        hi = tractive_effort(G, g, b, lim, +1.0)
+        key = (G.shape, float(lim.mu[0]))
+        c = self._effort_cache
+        if c is not None and c[0] == key and np.abs(cfg_vec - c[1]).max() < EFFORT_REUSE:
+            hi = c[2]
+        else:
+            hi = tractive_effort(G, g, b, lim, +1.0)
+            self._effort_cache = (key, cfg_vec, hi)
         if hi is None:  # not even standing still is inside the cones
             return (max(F_pi, 0.0), -math.inf, math.inf, False)
         share = self.sup.share
@@ -372,7 +390,8 @@ class OptimalCrossingController:
             # push is carried by the contacts that stay, sized by their cones.
             contacts = contacts[:n_primary]
             lim = self._limits(contacts)
-            F_dem, F_max, _, inside = self._effort(Gp, g, b, lim, F_pi)
+            cfg_vec = np.array([cfg.x, cfg.z, cfg.pitch, cfg.q_front, cfg.q_rear])
+            F_dem, F_max, _, inside = self._effort(Gp, g, b, lim, F_pi, cfg_vec)
             G = Gp
             f, status, F_used, stats = self._distribute(G, g, b, lim, F_dem, F_max > 0)
         if inside and status == STATUS_OPTIMAL:  # anti-windup: integrate while deliverable
