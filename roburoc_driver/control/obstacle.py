@@ -399,13 +399,22 @@ class OptimalCrossingController:
             self.integral = max(-cp.integral_max, min(cp.integral_max, self.integral))
         if f is None:
             return self._hold(v)
-        return self._command(est, cfg, v, (G, g, b), f, lim, contacts, {
+        return self._command(est, cfg, (G, g, b), f, lim, contacts, {
             "v": v, "ground_speed": speed, "F_pi": F_pi, "F_demand": F_used, "F_max": F_max,
             "share": self.sup.share, "status": status, "stalls": float(self.sup.stalls),
             "released": float(released), "spinning": float(spinning), "fit_rms": rms, **stats,
         })  # fmt: skip
 
-    def _command(self, est, cfg, v, rows, f, lim, contacts, info) -> Command:  # noqa: ANN001
+    def _command(
+        self,
+        est: Estimate,
+        cfg: PlanarConfig,
+        rows: tuple[np.ndarray, np.ndarray, np.ndarray],
+        f: np.ndarray,
+        lim: ContactLimits,
+        contacts: list,
+        info: dict[str, float],
+    ) -> Command:
         wheel_of = lim.wheel_of
         self.solved = Solved(*rows, f, wheel_of, tuple(w for w, _, e in contacts if e))
         ft = np.array([f[0::2][wheel_of == i].sum() for i in range(3)])

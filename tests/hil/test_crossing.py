@@ -1,5 +1,5 @@
-"""A step crossing over the bus with the optimal force-distribution controller (issue 3),
-judged by the emulator's ground truth."""
+"""A step crossing over the bus with the optimal force-distribution controller (issues 3 and
+10), judged by the emulator's ground truth (slip tyre, the scenes' default)."""
 
 from __future__ import annotations
 
@@ -43,9 +43,18 @@ def test_optimal_controller_crosses_a_modest_step_by_ground_truth(
     assert not result.safe_stops, result.safe_stops
     truth = load_truth(tmp_path / "emulator.mcap")
     m = crossing_metrics(
-        truth, 2.0, params.geometry.axle_spacing, safe_stops=len(result.safe_stops), mu=0.8
+        truth,
+        2.0,
+        params.geometry.axle_spacing,
+        safe_stops=len(result.safe_stops),
+        mu=0.8,
+        stops=result.safe_stops,
+        wheel_radius=params.geometry.wheel_radius,
     )
-    assert m.crossed, m
+    assert m.crossed and m.limiting_event is None, m
+    # The torques asked for stay inside the cones: the demanded traction ratio (|tau| / r N
+    # from the physics' normal forces) of every wheel below mu at the 99th percentile.
+    assert all(v["p99"] < 0.8 for v in m.tyre["demanded_traction_ratio"].values()), m.tyre
 
 
 def test_optimal_controller_commands_stay_within_the_torque_limit_by_the_driver_log(
@@ -53,11 +62,13 @@ def test_optimal_controller_commands_stay_within_the_torque_limit_by_the_driver_
 ):
     """The limit is the optimiser's (a hard constraint), not a clamp: read what the controller
     commanded from the driver's log (the drives clamp again, so applied torque proves
-    nothing).  A low peak torque makes the limit bind on the way up a step."""
+    nothing).  A low peak torque makes the limit bind on the way up a step: the push is
+    sized to effort_share of the largest effort, whose torques are at the limit."""
     params = load_params()
     peak = 20.0  # N m, a sixth of the real drive's: the crossing needs the whole of it
     weak = dataclasses.replace(params, drive=dataclasses.replace(params.drive, peak_torque=peak))
-    limit = crossing_params(weak).torque_margin * peak
+    cp = crossing_params(weak)
+    limit = cp.torque_margin * peak
     _cross_step(params, weak, bus_spec, start_emulator, tmp_path)
     wheels = np.array(
         [m["wheels"] for _, _, m in read_messages(tmp_path / "driver.mcap", {"/driver/command"})]
@@ -65,4 +76,4 @@ def test_optimal_controller_commands_stay_within_the_torque_limit_by_the_driver_
     assert len(wheels) > 100
     peak_commanded = float(np.abs(wheels).max())
     assert peak_commanded <= limit * (1 + 1e-6), (peak_commanded, limit)
-    assert peak_commanded >= 0.95 * limit, (peak_commanded, limit)  # the limit did bind
+    assert peak_commanded >= cp.effort_share * limit, (peak_commanded, limit)  # it did bind
