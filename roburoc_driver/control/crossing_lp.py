@@ -8,9 +8,9 @@ optimal distribution two questions are exact linear programs:
   its torque; ``b`` is the wrench one newton of tractive effort along that motion needs
   (``M d / d^T M d``).  It sizes the speed loop's demand: never more than the cones give;
 * :func:`least_violation`: where no distribution lies inside the cones, the one that leaves
-  them least (the sum of ``max(0, |f_T| - mu f_N)`` over the contacts) for a given push:
-  torques that need the least friction that does not exist, instead of the optimum for a
-  larger mu.
+  them least (the sum of ``max(0, |f_T| - mu f_N)`` over the contacts), with the push up to a
+  demand as a tie-break: torques that need the least friction that does not exist, instead of
+  the optimum for a larger mu.
 
 Layout: ``f`` stacks ``(f_T, f_N)`` per contact; ``wheel_of[j]`` is contact j's wheel, whose
 torque ``r sum f_T`` over its contacts is bounded by ``r t_max[wheel]``.
@@ -97,16 +97,20 @@ class Violation:
     F: float
 
 
+TIE_BREAK = 1e-3  # weight of the push against the violation (N per N): least violation first
+
+
 def least_violation(
-    G: np.ndarray, g: np.ndarray, b: np.ndarray, lim: ContactLimits, push: float = 0.0
+    G: np.ndarray, g: np.ndarray, b: np.ndarray, lim: ContactLimits, push_max: float = 0.0
 ) -> Violation | None:
-    """Minimise ``sum_j s_j`` over ``f``, ``s >= 0``: ``G f = g + b push``,
-    ``|f_T,j| <= mu_j f_N,j + s_j``, ``f_N >= 0``, torque limits.  None when no
-    distribution with non-negative normal forces gives that push within the torques."""
+    """Minimise ``sum_j s_j - TIE_BREAK F`` over ``f``, ``s >= 0``, ``0 <= F <= push_max``:
+    ``G f = g + b F``, ``|f_T,j| <= mu_j f_N,j + s_j``, ``f_N >= 0``, torque limits.  None when
+    no distribution with non-negative normal forces balances ``g`` within the torques."""
     k, k2 = lim.k, 2 * lim.k
     n = k2 + k + 1  # f, s, F
     c = np.zeros(n)
     c[k2 : k2 + k] = 1.0
+    c[-1] = -TIE_BREAK
     cones = np.hstack([_cone_rows(lim), np.zeros((k2, k + 1))])
     for j in range(k):
         cones[2 * j, k2 + j] = cones[2 * j + 1, k2 + j] = -1.0
@@ -114,7 +118,7 @@ def least_violation(
     A_ub = np.vstack([cones, T, -T])
     b_ub = np.concatenate([np.zeros(k2), lim.t_max, lim.t_max])
     A_eq = np.hstack([G, np.zeros((G.shape[0], k)), -b.reshape(-1, 1)])
-    bounds = _bounds(lim) + [(0.0, None)] * k + [(push, push)]
+    bounds = _bounds(lim) + [(0.0, None)] * k + [(0.0, max(push_max, 0.0))]
     res = linprog(c, A_ub, b_ub, A_eq, g, bounds=bounds, method="highs")
     if res.status != 0:
         return None

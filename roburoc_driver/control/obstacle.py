@@ -304,7 +304,7 @@ class OptimalCrossingController:
     ) -> tuple[np.ndarray | None, float, float, dict[str, float]]:
         """(f or None, status, the push carried, solver figures): the optimum of Psi for
         ``g + b F`` when ``feasible``, else (or when the solver finds none) the least
-        violation distribution for that push.  None: not even that (no
+        violation distribution with a push up to ``F``.  None: not even that (no
         non-negative normal forces balance the robot within the torques)."""
         stats = {"solve_ms": 0.0, "iterations": 0.0, "violation": 0.0}
         if feasible:
@@ -320,7 +320,7 @@ class OptimalCrossingController:
                     return sol.f, STATUS_OPTIMAL, F, stats
             except (ForceDistributionError, ValueError):
                 pass
-        lv = least_violation(G, g, b, lim, push=F)
+        lv = least_violation(G, g, b, lim, push_max=max(F, 0.0))
         if lv is None:
             return None, STATUS_ERROR, 0.0, stats
         stats["violation"] = lv.violation

@@ -162,7 +162,7 @@ def test_least_violation_matches_cvxpy_where_no_distribution_is_inside_the_cones
     rng = np.random.default_rng(11)
     for _ in range(10):
         G, g, b, lim = _random_problem(rng, 3, 0.3, False)
-        ours = least_violation(G, g, b, lim, push=0.0)
+        ours = least_violation(G, g, b, lim, push_max=0.0)
         f, s = cp.Variable(G.shape[1]), cp.Variable(lim.k)
         cons = _cvx_rows(G, g, b, lim, f, 0.0)
         cons += [cp.abs(f[0::2]) <= cp.multiply(lim.mu, f[1::2]) + s, s >= 0]
