@@ -91,10 +91,9 @@ def terrain_contacts(
     second_gap: float,
     poly: np.ndarray | None = None,
 ) -> WheelContacts:
-    """Each wheel's terrain contacts: its nearest segment and every other within
-    ``second_gap`` of the tyre (the ground at the foot of a face, until the wheel lifts off
-    it).  The primary contact is the latest of them along the profile (the face: the
-    configuration that must climb); the others are ``extra``."""
+    """Each wheel's nearest terrain point (on a near tie the later segment, the face: the
+    configuration that must climb) and, where another segment is within ``second_gap`` of the
+    tyre, that one too (the ground at the foot of a face, until the wheel lifts off it)."""
     _, axles = joints_and_axles(geom, cfg)
     r = geom.r
     normals, gaps, extra = [], [], []
@@ -108,11 +107,14 @@ def terrain_contacts(
         pts, dist = _nearest_on_segments(poly, c)
         dmin = float(dist.min())
         best = int(np.flatnonzero(dist <= dmin + 1e-9 * (1.0 + dmin))[-1])  # tie: later
-        touching = [best]
+        d0 = float(dist[best])
+        inside = c[1] < profile.height(float(c[0])) and d0 > 0
+        normals.append((c - pts[best]) / d0 if d0 > 0 else np.array([0.0, 1.0]))
+        gaps.append(-d0 - r if inside else d0 - r)
         for j in np.flatnonzero(dist - r < second_gap):
-            if j == best or dist[j] <= 0:
+            if j == best or float(np.hypot(*(pts[j] - pts[best]))) < SAME_POINT:
                 continue
-            if any(float(np.hypot(*(pts[j] - pts[k]))) < SAME_POINT for k in touching):
+            if dist[j] <= 0 or any(float(np.hypot(*(pts[j] - e[1]))) < SAME_POINT for e in extra):
                 continue
             # A neighbour whose nearest point is the vertex it shares with the first segment
             # is a convex corner behind (or below) the tyre, not a second contact: a wheel on
@@ -120,17 +122,7 @@ def terrain_contacts(
             # is the shared vertex (ground and face, or ground and the face's top corner).
             if abs(j - best) == 1 and np.hypot(*(pts[j] - poly[max(j, best)])) < SAME_POINT:
                 continue
-            touching.append(int(j))
-        # The later segment is the primary contact (the one a wheel moving forward stays on:
-        # the face, not the ground it is leaving), whichever is a millimetre nearer.
-        first = max(touching)
-        d0 = float(dist[first])
-        inside = c[1] < profile.height(float(c[0])) and d0 > 0
-        normals.append((c - pts[first]) / d0 if d0 > 0 else np.array([0.0, 1.0]))
-        gaps.append(-d0 - r if inside else d0 - r)
-        for j in sorted(touching):
-            if j != first:
-                extra.append((i, pts[j].copy(), (c - pts[j]) / dist[j], float(dist[j] - r)))
+            extra.append((i, pts[j].copy(), (c - pts[j]) / dist[j], float(dist[j] - r)))
     primary = PlanarContacts(axles, np.array(normals), np.array(gaps), r)
     return WheelContacts(primary, tuple(extra))
 

@@ -272,12 +272,6 @@ def test_two_contacts_at_the_foot_of_a_face_until_lift_off():
     np.testing.assert_allclose(first, (-1.0, 0.0), atol=1e-9)  # the face (a tie: the face)
     assert len(second) == 1
     np.testing.assert_allclose(second[0], (0.0, 1.0), atol=1e-9)  # and the ground
-    # 3 mm short of the face (the ground nearer): the face stays the primary contact, the
-    # one a wheel moving forward stays on.
-    short = dataclasses.replace(at_foot, x=at_foot.x - 0.003)
-    first, second = front(high, short)
-    np.testing.assert_allclose(first, (-1.0, 0.0), atol=1e-9)
-    np.testing.assert_allclose(second[0], (0.0, 1.0), atol=1e-9)
     # Lifted 2 cm up the face (front module pitched nose up): the ground is left.
     lifted = PlanarConfig(at_foot.x, R, 0.0, -math.asin(0.02 / GEOM.l_out), 0.0)
     assert front(high, lifted)[1] == []
