@@ -183,7 +183,7 @@ class Cycle:
             )
             events.append(Event(t, "obstacle", text, None, text))
         cmd = self.controller.step(est, ref)
-        if not all(math.isfinite(w) for w in (*cmd.wheels, cmd.pump_target)):
+        if not all(math.isfinite(w) for w in (*cmd.wheels, cmd.pump_target, cmd.pump_torque)):
             text = f"controller {self.controller_name} produced a non-finite command {cmd.wheels}"
             events.append(Event(t, "safe-stop", text, None, f"SAFE STOP: {text}", "controller"))
             reason = safety.StopReason("controller", None, text)

@@ -183,7 +183,9 @@ class Loop:
             for i, node in enumerate(DRIVE_IDS):
                 self.master.send(*self.devices.drive_rpdo(node, *_drive_targets(snap, i, out)))
             cmd = out.cmd
-            self.master.send(*self.devices.pump_rpdo(cmd.pump_mode, cmd.pump_target))
+            self.master.send(
+                *self.devices.pump_rpdo(cmd.pump_mode, cmd.pump_target, cmd.pump_torque)
+            )
 
     def _read(self, k: int, slot: Slot, last_n: int) -> tuple[Tick, set[int], float]:
         """SYNC, the tick's TPDOs, the snapshot and the supervision facts."""

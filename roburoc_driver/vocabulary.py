@@ -70,6 +70,7 @@ class Command:
     wheels: tuple[float, ...]  # rad/s (CSV) or N m (CST), FL..RR
     pump_mode: PumpMode = PumpMode.PASSIVE
     pump_target: float = 0.0  # rad, front pitch target in ACTIVE mode
+    pump_torque: float = 0.0  # N m on the front pitch joint in TORQUE mode (rear: opposite)
     info: dict[str, float] = field(default_factory=dict)  # controller internals to log
 
     @staticmethod

@@ -25,6 +25,8 @@ from roburoc_driver.protocol.records import (
     UltrasonicSample,
 )
 
+STOP_BAND = 0.02  # rad before a pitch stop over which TORQUE mode fades out; assumption
+
 
 class PumpFirmware(FirmwareNode):
     device_type = "pump"
@@ -33,6 +35,7 @@ class PumpFirmware(FirmwareNode):
         super().__init__(spec, ctx)
         self.mode = PumpMode.PASSIVE
         self.target = 0.0
+        self.torque = 0.0  # N m, front pitch joint (TORQUE mode), saturated at the pump limit
         self.angles = (0.0, 0.0)
         self.pressure = 0.0
         self._rng = ctx.rng(spec.node_id)
@@ -47,6 +50,11 @@ class PumpFirmware(FirmwareNode):
         limit = self.params.joints.pitch_limit
         self.mode = mode
         self.target = max(-limit, min(limit, record.pitch_target))
+        self.torque = self._saturate(record.joint_torque_target)
+
+    def _saturate(self, torque: float) -> float:
+        t_max = self.params.hydraulics.pump_max_torque
+        return max(-t_max, min(t_max, torque))
 
     def on_sdo_write(self, index: int, subindex: int, data: bytes) -> None:
         """The RPDO's objects written by SDO act as the RPDO would (an unknown mode is
@@ -61,15 +69,28 @@ class PumpFirmware(FirmwareNode):
             limit = self.params.joints.pitch_limit
             target = raw * variable(self.od, 0x2001).factor
             self.target = max(-limit, min(limit, target))
+        elif index == 0x2002:
+            raw = int.from_bytes(data, "little", signed=True)
+            self.torque = self._saturate(raw * variable(self.od, 0x2002).factor)
 
     def on_master_lost(self) -> None:
         self.mode = PumpMode.LOCKED  # hold the pose rather than let the robot sag
 
     def physics_step(self, world: Physics, dt: float) -> None:
-        world.actuate_pump(PumpActuation(self.mode, self.target))
         self.angles = world.pitch_angles()
+        world.actuate_pump(PumpActuation(self.mode, self.target, self._at_stops(self.torque)))
         h = self.params.hydraulics
         self.pressure = h.base_pressure + h.pressure_per_torque * world.coupling_torque()
+
+    def _at_stops(self, torque: float) -> float:
+        """The commanded torque, faded to zero over the last ``STOP_BAND`` rad before a
+        joint's stop when it pushes that joint towards it: the pump never drives a joint into
+        its end stop (front joint +torque, rear -torque: rear mirrors)."""
+        limit = self.params.joints.pitch_limit
+        qf, qr = self.angles
+        # Distance to the stop the torque pushes each joint towards.
+        room = min(limit - qf, limit + qr) if torque > 0 else min(limit + qf, limit - qr)
+        return torque * max(0.0, min(1.0, room / STOP_BAND))
 
     def sample(self, name: str) -> PumpStatus:
         s = math.radians(self.params.sensors.pump_angle_noise_deg)

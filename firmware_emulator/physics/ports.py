@@ -31,6 +31,7 @@ class PumpActuation:
 
     mode: PumpMode = PumpMode.PASSIVE
     target: float = 0.0  # rad, front pitch joint; the rear mirrors it
+    torque: float = 0.0  # N m on the front pitch joint in TORQUE mode; the rear gets -torque
 
 
 @dataclass(frozen=True)

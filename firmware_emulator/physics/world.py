@@ -32,6 +32,8 @@ from roburoc_driver.model.params import Geometry, Params
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.protocol.modes import PumpMode
 
+_COUPLED = (PumpMode.PASSIVE, PumpMode.TORQUE)  # modes with the cylinders' differential on
+
 
 def _quiet_client() -> BulletClient:
     with quiet_fds():  # pybullet's C code prints banners on connect
@@ -80,6 +82,7 @@ class World:
         self._braking = [False] * 6
         self._pump = PumpActuation()
         self._pump_target = 0.0  # rate-limited target actually servoed
+        self._pump_applied = 0.0  # N m on the front pitch joint in TORQUE mode, this step
         self._lock = (0.0, 0.0)
         self._last_pump_mode = PumpMode.PASSIVE
         fj, rj = self.pitch_joints
@@ -197,6 +200,10 @@ class World:
         Passive: a gear constraint qf_dot + qr_dot = 0, the interconnected cylinders letting
         the pitch joints turn only symmetrically (a differential).  Locked: both joints held
         where they were.  Active: both servoed, rear = -front, at the pump's rate limit.
+        Torque: the differential of passive plus the pump's torque, ``+torque`` on the front
+        joint and ``-torque`` on the rear (the coupled coordinate gets twice it), saturated at
+        ``pump_max_torque`` and falling to zero at ``pump_rate_limit`` (a flow-limited pump;
+        the firmware fades it out before a stop; the URDF's limits stop the joints).
         """
         c, h = self.client, self.p.hydraulics
         mode = self._pump.mode
@@ -207,14 +214,25 @@ class World:
             c.changeConstraint(
                 self._gear,
                 gearRatio=1,
-                maxForce=h.pump_max_torque if mode is PumpMode.PASSIVE else 0.0,
+                maxForce=h.pump_max_torque if mode in _COUPLED else 0.0,
             )
-            if mode is PumpMode.PASSIVE:
+            if mode in _COUPLED:
                 c.setJointMotorControlArray(
                     self.robot, [fj, rj], pybullet.VELOCITY_CONTROL, forces=[0.0, 0.0]
                 )
             self._last_pump_mode = mode
         if mode is PumpMode.PASSIVE:
+            return
+        if mode is PumpMode.TORQUE:
+            t = max(-h.pump_max_torque, min(h.pump_max_torque, self._pump.torque))
+            # Flow-limited pump: its torque falls to zero as the coupled joints reach
+            # pump_rate_limit in the direction it pushes (no flow left for more speed).
+            along = (self.qd[6] - self.qd[7]) / 2.0 * (1.0 if t >= 0 else -1.0)
+            t *= max(0.0, min(1.0, 1.0 - along / h.pump_rate_limit))
+            self._pump_applied = t
+            c.setJointMotorControlArray(
+                self.robot, [fj, rj], pybullet.TORQUE_CONTROL, forces=[t, -t]
+            )
             return
         if mode is PumpMode.LOCKED:
             targets = list(self._lock)
@@ -235,6 +253,8 @@ class World:
     def coupling_torque(self) -> float:
         if self._pump.mode is PumpMode.PASSIVE:
             return abs(self.client.getConstraintState(self._gear)[0])
+        if self._pump.mode is PumpMode.TORQUE:
+            return abs(self._pump_applied)
         states = self.client.getJointStates(self.robot, self.pitch_joints)
         return (abs(states[0][3]) + abs(states[1][3])) / 2
 

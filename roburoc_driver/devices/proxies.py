@@ -194,9 +194,10 @@ class Devices:
         data = DriveCommand(controlword, torque, velocity).encode(layout, clip=True)
         return layout.cob_id, data
 
-    def pump_rpdo(self, mode: PumpMode, target: float) -> tuple[int, bytes]:
+    def pump_rpdo(self, mode: PumpMode, target: float, torque: float = 0.0) -> tuple[int, bytes]:
         layout = self._rpdo[PUMP_ID]
-        return layout.cob_id, PumpCommand(mode.value, target).encode(layout, clip=True)
+        rec = PumpCommand(mode.value, target, torque)
+        return layout.cob_id, rec.encode(layout, clip=True)
 
 
 def controlword_for(state: State402, *, enable: bool, quick_stop: bool) -> int:

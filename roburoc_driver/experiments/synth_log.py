@@ -119,7 +119,15 @@ def _tick_plan(log: DriverLog, k: int, t: float, speed: float, wall_ns: int) -> 
     )
     w(
         "/driver/command",
-        {"t": t, "mode": "CSV", "wheels": six, "pump_mode": "HOLD", "pump_target": 0.0, "info": {}},
+        {
+            "t": t,
+            "mode": "CSV",
+            "wheels": six,
+            "pump_mode": "HOLD",
+            "pump_target": 0.0,
+            "pump_torque": 0.0,
+            "info": {},
+        },
         wall_ns,
     )
     lateness = 0.1 + 0.05 * (k % 7)

@@ -156,6 +156,7 @@ COMMAND_SCHEMA = obj(
         "wheels": nums(6),
         "pump_mode": STR,
         "pump_target": NUM,
+        "pump_torque": NUM,
         "info": {"type": "object", "additionalProperties": NUM},
     }
 )
@@ -168,6 +169,7 @@ def command_json(t: float, cmd: Command) -> dict[str, Any]:
         "wheels": list(cmd.wheels),
         "pump_mode": cmd.pump_mode.name,
         "pump_target": cmd.pump_target,
+        "pump_torque": cmd.pump_torque,
         "info": {k: float(v) for k, v in cmd.info.items()},
     }
 

@@ -255,6 +255,10 @@ class Truth:
     slip_ratios: np.ndarray | None = None
     mu_available: np.ndarray | None = None
     slip_power: np.ndarray | None = None
+    # Issue 10 item 4 (active pitch): middle module height, pitch joints (n, 2) front, rear
+    z: np.ndarray | None = None
+    pitch_joints: np.ndarray | None = None
+    coupling_torque: np.ndarray | None = None
 
 
 def _chunk_states(data: bytes, offsets: np.ndarray) -> np.ndarray:
@@ -319,6 +323,9 @@ def read_truth(path: str | FsPath) -> tuple[Truth, Health]:
         slip_ratios=a["slip_ratios"].reshape(-1, 6).copy(),
         mu_available=a["mu_available"].reshape(-1, 6).copy(),
         slip_power=a["slip_power"].reshape(-1, 6).copy(),
+        z=a["z"].copy(),
+        pitch_joints=a["pitch_joints"].reshape(-1, 2).copy(),
+        coupling_torque=a["coupling_torque"].copy(),
     )
     return truth, scan.health
 

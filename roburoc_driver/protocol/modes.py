@@ -18,3 +18,4 @@ class PumpMode(Enum):
     PASSIVE = 0  # valves open: pitch joints form a free mechanical differential
     LOCKED = 1  # valves closed: pitch joints held where they are
     ACTIVE = 2  # pump drives the pitch joints to the target angle
+    TORQUE = 3  # pump puts a set torque on the coupled pitch joints (object 0x2002)

@@ -66,6 +66,7 @@ class PumpCommand(Record):
     PDO = "rpdo1"
     pump_mode: int  # protocol.modes.PumpMode value
     pitch_target: float  # rad, front pitch joint; the rear mirrors it
+    joint_torque_target: float  # N m on the front pitch joint (TORQUE); rear: opposite
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,8 @@ def run(tmp_path_factory):
 
 def test_schema_columns_flatten_fixed_arrays_and_objects():
     assert [n for n, _ in schema_columns(COMMAND_SCHEMA)] == [
-        "t", "mode", *(f"wheels.{i}" for i in range(6)), "pump_mode", "pump_target"
+        "t", "mode", *(f"wheels.{i}" for i in range(6)), "pump_mode", "pump_target",
+        "pump_torque"
     ]  # fmt: skip
     assert flatten({"a": [1, {"b": 2}], "c": {"d": None}}) == {"a.0": 1, "a.1.b": 2, "c.d": None}
 
