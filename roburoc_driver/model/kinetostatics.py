@@ -292,6 +292,22 @@ def equilibrium(
     return np.vstack(rows), np.concatenate(rhs)
 
 
+def pitch_joint_row(
+    geom: PlanarGeometry, cfg: PlanarConfig, contacts: PlanarContacts
+) -> tuple[np.ndarray, float]:
+    """``(a, b)`` of the coupled pitch coordinate's equilibrium ``a . f + 2 tau = b``.
+
+    ``tau`` is the pump's torque on the front pitch joint (the rear joint gets ``-tau``, so
+    the coupled coordinate ``psi`` gets ``2 tau``); positive ``tau`` turns ``q_front`` up
+    (the front module nose-down relative to the middle one: both outer wheels pressed down,
+    the middle lifted).  Passive (pump off) is ``tau = 0``, the row :func:`equilibrium`
+    adds; with the pump on, ``|tau| <= hydraulics.pump_max_torque`` makes it the box
+    ``b - 2 T <= a . f <= b + 2 T``, and ``tau = (b - a . f) / 2`` for a solved ``f``."""
+    A = contact_jacobian(geom, cfg, contacts)
+    Q = gravity_forces(geom, cfg)
+    return A[:, 3] - A[:, 4], float(-(Q[3] - Q[4]))
+
+
 def force_transmission(
     geom: PlanarGeometry, cfg: PlanarConfig, contacts: PlanarContacts, pitch_passive: bool = True
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,97 @@
+"""The distribution with the pump's joint torque boxed (issue 10 item 4) against a literal
+cvxpy + Clarabel statement of the same problem, box constraint included, on random
+configurations of step crossings."""
+
+from __future__ import annotations
+
+import cvxpy as cp
+import numpy as np
+import pytest
+
+from roburoc_driver.model.kinetostatics import (
+    PlanarGeometry,
+    default_weight,
+    equilibrium,
+    pitch_joint_row,
+    planar_force_limit,
+    step_crossing,
+)
+from roburoc_driver.model.params import load_params
+from roburoc_driver.solvers.forces import contact_objective
+from roburoc_driver.solvers.forces_box import optimal_contact_forces_boxed
+
+PARAMS = load_params()
+GEOM = PlanarGeometry.from_params(PARAMS)
+W = default_weight(GEOM)
+LIMIT = planar_force_limit(PARAMS)
+SCALE = 1e-3  # forces in kN for the conic solver (Psi's argmin does not change)
+
+
+def _cvxpy(G, g, a, lo, hi, mu):
+    """min w^2 sum f_T^2 - sum log(mu^2 f_N^2 - f_T^2), G f = g, lo <= a f <= hi, |f_T| <= c."""
+    x = cp.Variable(6)  # kN
+    t, n = x[0::2], x[1::2]
+    obj = cp.sum_squares(t) * (W / SCALE) ** 2 - cp.sum(cp.log(mu * n - t) + cp.log(mu * n + t))
+    cons = [G @ x == g * SCALE, a @ x >= lo * SCALE, a @ x <= hi * SCALE]
+    cons += [cp.abs(t) <= LIMIT * SCALE]
+    prob = cp.Problem(cp.Minimize(obj), cons)
+    prob.solve(solver=cp.CLARABEL)
+    if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+        return prob.status, None
+    return prob.status, np.asarray(x.value) / SCALE
+
+
+def _cases(n: int, seed: int):
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        h = rng.uniform(0.0, 1.3) * GEOM.r
+        crossing = step_crossing(GEOM, h, max_move=0.04)
+        cfg, contacts = crossing[int(rng.integers(len(crossing)))]
+        # Tight limits too: the free joint asks for a few N m only, so only those bind.
+        t_max = float(rng.choice([0.5, 2.0, 10.0, 1500.0]))
+        yield cfg, contacts, float(rng.uniform(0.3, 1.0)), t_max
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_boxed_distribution_agrees_with_cvxpy_on_random_configurations(seed):
+    agreed = infeasible = saturated = 0
+    for cfg, contacts, mu, t_max in _cases(12, seed):
+        G, g = equilibrium(GEOM, cfg, contacts, pitch_passive=False)
+        a, b = pitch_joint_row(GEOM, cfg, contacts)
+        lo, hi = b - 2 * t_max, b + 2 * t_max
+        fast = optimal_contact_forces_boxed(G, g, a, lo, hi, mu, W, f_t_max=LIMIT)
+        status, f_ref = _cvxpy(G, g, a, lo, hi, mu)
+        if f_ref is None:
+            assert status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE), status
+            assert fast.solution.status == "infeasible"
+            infeasible += 1
+            continue
+        assert fast.ok, (fast.solution.status, status)
+        f = fast.solution.f
+        scale = GEOM.total_mass * GEOM.gravity
+        assert np.abs(f - f_ref).max() < 1e-3 * scale
+        psi_ref = contact_objective(f_ref, mu, W)
+        assert contact_objective(f, mu, W) <= psi_ref + 1e-6 * max(1.0, abs(psi_ref))
+        tau = (b - a @ f) / 2
+        assert abs(tau) <= t_max * (1 + 1e-9) + 1e-9
+        saturated += fast.bound != 0
+        agreed += 1
+    assert agreed >= 6  # most cases are feasible: the comparison compared something
+    assert saturated >= 2  # and the box bound in some of them (tight pump limits)
+
+
+def test_box_binds_where_the_free_joint_wants_more_than_the_pump_has():
+    """A tight pump limit binds (the optimum then carries exactly the limit) and a loose one
+    does not (the same optimum as with the row dropped)."""
+    cfg, contacts = step_crossing(GEOM, 0.8 * GEOM.r, max_move=0.04)[40]
+    G, g = equilibrium(GEOM, cfg, contacts, pitch_passive=False)
+    a, b = pitch_joint_row(GEOM, cfg, contacts)
+    free = optimal_contact_forces_boxed(G, g, a, -1e9, 1e9, 0.8, W, f_t_max=LIMIT)
+    tau_free = (b - free.value) / 2
+    tight = abs(tau_free) / 2
+    boxed = optimal_contact_forces_boxed(
+        G, g, a, b - 2 * tight, b + 2 * tight, 0.8, W, f_t_max=LIMIT
+    )
+    assert boxed.ok and boxed.bound != 0
+    assert abs(abs((b - boxed.value) / 2) - tight) < 1e-6 * tight
+    assert boxed.solution.objective > free.solution.objective
