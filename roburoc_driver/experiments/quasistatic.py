@@ -14,16 +14,19 @@ import numpy as np
 from roburoc_driver.model.kinetostatics import (
     PlacementError,
     PlanarConfig,
+    PlanarContacts,
     PlanarGeometry,
     default_weight,
     equilibrium,
     force_transmission,
+    pitch_joint_row,
     planar_force_limit,
     step_crossing,
 )
 from roburoc_driver.model.params import Params
 from roburoc_driver.model.traction import TractionEllipse, traction_ellipse
 from roburoc_driver.solvers.forces import ForceSolution, optimal_contact_forces
+from roburoc_driver.solvers.forces_box import optimal_contact_forces_boxed
 
 
 @dataclass(frozen=True)
@@ -95,10 +98,15 @@ def crossing_feasible(
     max_move: float = 0.03,
     pitch_passive: bool = True,
     check_pitch_limit: bool = False,
+    pump_torque: float | None = None,
 ) -> bool:
     """True when every configuration of the crossing has a contact-force distribution inside
     the friction cones and the torque limits (and, optionally, within ``joints.pitch_limit``).
-    A step the wheels cannot reach (no placement of all three) is not crossable."""
+    A step the wheels cannot reach (no placement of all three) is not crossable.
+
+    ``pitch_passive=False`` drops the pitch joint's row (the pump carries whatever torque the
+    distribution wants); ``pump_torque=T`` (with ``pitch_passive=False``) keeps the row as the
+    box ``|tau| <= T`` of the pump's torque (:func:`active_distribution`)."""
     geom = PlanarGeometry.from_params(params)
     w, limit, prev = default_weight(geom), planar_force_limit(params), None
     try:
@@ -108,12 +116,37 @@ def crossing_feasible(
     for cfg, contacts in crossing:
         if check_pitch_limit and max(abs(cfg.q_front), abs(cfg.q_rear)) > params.joints.pitch_limit:
             return False
-        Gb, gb = equilibrium(geom, cfg, contacts, pitch_passive)
-        sol = optimal_contact_forces(Gb, gb, mu, w, warm_start=prev, f_t_max=limit)
+        if pump_torque is not None and not pitch_passive:
+            sol = active_distribution(geom, cfg, contacts, mu, w, pump_torque, limit, prev)[0]
+        else:
+            Gb, gb = equilibrium(geom, cfg, contacts, pitch_passive)
+            sol = optimal_contact_forces(Gb, gb, mu, w, warm_start=prev, f_t_max=limit)
         if sol.status != "optimal":
             return False
         prev = sol.f
     return True
+
+
+def active_distribution(
+    geom: PlanarGeometry,
+    cfg: PlanarConfig,
+    contacts: PlanarContacts,
+    mu: float,
+    w: float,
+    pump_torque: float,
+    f_t_max: float | np.ndarray,
+    warm_start: np.ndarray | None = None,
+) -> tuple[ForceSolution, float]:
+    """Optimal forces with the pump's joint torque a decision variable within
+    ``+-pump_torque`` (``solvers.forces_box``): (solution, the pump torque on the front
+    joint, NaN unless optimal)."""
+    G, g = equilibrium(geom, cfg, contacts, pitch_passive=False)
+    a, b = pitch_joint_row(geom, cfg, contacts)
+    lo, hi = b - 2.0 * pump_torque, b + 2.0 * pump_torque
+    box = optimal_contact_forces_boxed(
+        G, g, a, lo, hi, mu, w, warm_start=warm_start, f_t_max=f_t_max
+    )
+    return box.solution, (b - box.value) / 2.0
 
 
 def quasi_static_max_step(
@@ -125,6 +158,7 @@ def quasi_static_max_step(
     h_max_over_r: float = 3.0,
     pitch_passive: bool = True,
     check_pitch_limit: bool = False,
+    pump_torque: float | None = None,
 ) -> float:
     """Largest step height / wheel radius whose quasi-static crossing is force-feasible.
 
@@ -141,6 +175,7 @@ def quasi_static_max_step(
         "max_move": max_move,
         "pitch_passive": pitch_passive,
         "check_pitch_limit": check_pitch_limit,
+        "pump_torque": pump_torque,
     }
     if not crossing_feasible(params, 0.0, mu, **kw):
         return 0.0
@@ -154,3 +189,28 @@ def quasi_static_max_step(
         else:
             hi = mid
     return lo
+
+
+def quasi_static_bounds(params: Params, mu: float, *, tol: float = 0.02) -> dict[str, float]:
+    """The quasi-static clearance bounds, h / r, both within ``joints.pitch_limit``:
+    ``passive`` (pump off, the coupled joints a free differential) and ``active`` (the pump's
+    joint torque a decision variable within ``hydraulics.pump_max_torque``), each a
+    bisection of :func:`quasi_static_max_step` to ``tol``.
+
+    Both crossings follow the same configurations: with every wheel on the terrain and the
+    joints coupled (``q_front = -q_rear``, driven or not) the kinematics fix them; the pump
+    changes the forces, not the path.  A crossing whose joints pass their stop counts as not
+    crossable (the path with a wheel lifted off at the stop is not modelled).  Cost per mu:
+    two bisections of about 8 crossings each, about 4 s on this machine (measured under
+    shared load; ``roburoc_driver.experiments.quasistatic``'s crossings are cached per
+    height, so a second mu at the same heights costs the solves only)."""
+    common = {"tol": tol, "check_pitch_limit": True}
+    passive = quasi_static_max_step(params, mu, **common)
+    active = quasi_static_max_step(
+        params,
+        mu,
+        pitch_passive=False,
+        pump_torque=params.hydraulics.pump_max_torque,
+        **common,
+    )
+    return {"passive": passive, "active": active}

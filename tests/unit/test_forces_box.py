@@ -8,6 +8,7 @@ import cvxpy as cp
 import numpy as np
 import pytest
 
+from roburoc_driver.experiments.quasistatic import quasi_static_bounds, quasi_static_max_step
 from roburoc_driver.model.kinetostatics import (
     PlanarGeometry,
     default_weight,
@@ -95,3 +96,13 @@ def test_box_binds_where_the_free_joint_wants_more_than_the_pump_has():
     assert boxed.ok and boxed.bound != 0
     assert abs(abs((b - boxed.value) / 2) - tight) < 1e-6 * tight
     assert boxed.solution.objective > free.solution.objective
+
+
+def test_active_bound_is_higher_where_grip_is_short_and_passive_without_pump_torque():
+    b = quasi_static_bounds(PARAMS, 0.4, tol=0.04)
+    assert b["active"] > b["passive"] + 0.2  # mu 0.4: the pump's torque frees the front
+    # A pump with (almost) no torque is the passive differential again.
+    weak = quasi_static_max_step(
+        PARAMS, 0.4, tol=0.04, check_pitch_limit=True, pitch_passive=False, pump_torque=1e-3
+    )
+    assert abs(weak - b["passive"]) <= 0.05
