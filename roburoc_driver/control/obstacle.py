@@ -29,6 +29,7 @@ from scipy.optimize import brentq
 from roburoc_driver.errors import ConfigError
 from roburoc_driver.model.kinetostatics import (
     PlanarConfig,
+    PlanarContacts,
     PlanarGeometry,
     Profile,
     Step,
@@ -42,7 +43,7 @@ from roburoc_driver.model.terrain import Scene
 from roburoc_driver.planning.paths import Path
 from roburoc_driver.solvers import forces_fast
 from roburoc_driver.solvers.forces import ForceDistributionError, optimal_contact_forces
-from roburoc_driver.vocabulary import Command, DriveMode, Estimate, Reference
+from roburoc_driver.vocabulary import Command, DriveMode, Estimate, PumpMode, Reference
 
 STATUS_OPTIMAL = 0.0  # Command.info["status"]: numbers, the log takes floats only
 STATUS_INFEASIBLE = 1.0
@@ -205,6 +206,20 @@ class OptimalCrossingController:
         f[cols] = sol.f
         return f, STATUS_OPTIMAL, sol.iterations, sol.solve_time_s
 
+    # --- hooks (the contract with subclasses: optimal-active) ---------------------------
+    def problem(self, cfg: PlanarConfig, contacts: PlanarContacts) -> tuple[np.ndarray, np.ndarray]:
+        """The equilibrium rows ``G f = g`` the distribution solves (before the PI force is
+        added to ``g[0]``): pump off, the coupled pitch joints a free differential."""
+        return equilibrium(self.geom, cfg, contacts, pitch_passive=True)
+
+    def pump(
+        self, est: Estimate, cfg: PlanarConfig, f: np.ndarray | None
+    ) -> tuple[PumpMode, float] | tuple[PumpMode, float, float]:
+        """The pump command of this tick from the solved forces ``f`` (None when none was
+        found): ``(mode, pitch target)``, or ``(mode, pitch target, joint torque)`` for a
+        TORQUE command.  During a crossing this controller owns the pump: passive here."""
+        return PumpMode.PASSIVE, 0.0
+
     # --- the tick ------------------------------------------------------------------------
     def step(self, est: Estimate, ref: Reference) -> Command:
         v = self.schedule.next(ref, self.dt)  # 0 once done: the PI then brakes to a stop
@@ -215,7 +230,7 @@ class OptimalCrossingController:
         loaded = contacts.gaps < self.cp.lift_gap
         if loaded.sum() < 2:  # airborne or off the map: no distribution to speak of
             loaded = np.ones(3, dtype=bool)
-        G, g = equilibrium(self.geom, cfg, contacts, pitch_passive=True)
+        G, g = self.problem(cfg, contacts)
         mu = self.mu(cfg)
         g_move = g.copy()
         g_move[0] += f_pi  # net forward force on top of quasi-static equilibrium
@@ -242,6 +257,7 @@ class OptimalCrossingController:
         else:  # no distribution yet: an equal share of the PI force, within the limit
             fallback = FALLBACK_EQUAL
             ft = np.full(3, max(-self.f_t_max, min(self.f_t_max, f_pi / 3.0)))
+        pump_mode, pump_target, *pump_torque = self.pump(est, cfg, f)
         r = self.geom.r
         # No clamp here: the solver's torque limit keeps every distribution within
         # torque_margin x peak, so what the log shows is what the optimiser chose.
@@ -264,4 +280,11 @@ class OptimalCrossingController:
             info[f"f_T_{name}"] = float(a)
             info[f"f_N_{name}"] = float(b)
         info = {k: (float(x) if math.isfinite(x) else 0.0) for k, x in info.items()}
-        return Command(DriveMode.CST, wheels, info=info)
+        return Command(
+            DriveMode.CST,
+            wheels,
+            pump_mode=pump_mode,
+            pump_target=pump_target,
+            pump_torque=float(pump_torque[0]) if pump_torque else 0.0,
+            info=info,
+        )

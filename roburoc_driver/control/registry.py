@@ -45,6 +45,12 @@ def _optimal(params: Params, path: Path, scene: Scene | None) -> Controller:
     return OptimalCrossingController(params, path, scene)
 
 
+def _optimal_active(params: Params, path: Path, scene: Scene | None) -> Controller:
+    from roburoc_driver.control.active import OptimalActiveController
+
+    return OptimalActiveController(params, path, scene)
+
+
 def _equal_rate(params: Params, path: Path, scene: Scene | None) -> Controller:
     from roburoc_driver.control.obstacle import EqualRateController
 
@@ -69,6 +75,12 @@ CONTROLLERS: tuple[ControllerEntry, ...] = (
         _sliding_mode_optimal,
     ),
     ControllerEntry("optimal", "step crossing, optimal contact-force distribution", True, _optimal),
+    ControllerEntry(
+        "optimal-active",
+        "step crossing, optimal distribution with the pump's pitch-joint torque (TORQUE mode)",
+        True,
+        _optimal_active,
+    ),
     ControllerEntry(
         "equal-rate", "step crossing, equal wheel rates: the baseline", True, _equal_rate
     ),
