@@ -16,14 +16,24 @@ the crossing needs less friction; the quasi-static bounds (``experiments.quasist
 ``quasi_static_bounds``) say how much.  Joint limits: the pump firmware fades the torque out
 before a stop; the distribution does not plan against them (the configuration is measured).
 
+Lifting: the equilibrium torque only balances the robot where it stands; to lift a wheel up
+a face the joint must turn.  While a loaded wheel touches a face (its contact normal more
+than 45 deg from vertical) a rate loop adds to the pump torque what turns the coupled joint
+at ``lift_rate`` in the direction that raises that wheel (front or rear: ``psi`` down; the
+middle: ``psi`` up, the outer wheels pressed down); the contact forces of the distribution
+stay what they were, the extra torque accelerates the joint.  It stops once the wheel is on
+top (its normal vertical again) and near a stop (``lift_stop_margin``).
+
 During a crossing this controller owns the pump (TORQUE mode throughout; its torque is the
-distribution's).  When no distribution is found the last torque is held, decaying like the
-wheels' (``obstacle.hold_decay``).
+distribution's plus the lift).  When no distribution is found the last equilibrium torque is
+held, decaying like the wheels' (``obstacle.hold_decay``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -33,18 +43,51 @@ from roburoc_driver.control.obstacle import (
     STATUS_OPTIMAL,
     OptimalCrossingController,
 )
+from roburoc_driver.errors import ConfigError
 from roburoc_driver.model.kinetostatics import (
     PlanarConfig,
     PlanarContacts,
     equilibrium,
     pitch_joint_row,
 )
-from roburoc_driver.model.params import Params
+from roburoc_driver.model.params import Params, build_section, extra_section
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.planning.paths import Path
 from roburoc_driver.solvers.forces import ForceDistributionError
 from roburoc_driver.solvers.forces_box import optimal_contact_forces_boxed
 from roburoc_driver.vocabulary import Estimate, PumpMode
+
+FACE_NORMAL_Z = math.cos(math.radians(45.0))  # a contact normal below this: a face
+RAISE = (-1.0, 1.0, -1.0)  # sign of psi's rate that raises the front, middle, rear wheel
+
+
+@dataclass(frozen=True)
+class ActiveParams:
+    """[active] in the parameter file; defaults are the single place they are defined."""
+
+    lift_rate: float = 0.3  # rad/s of the coupled joint while a wheel is at a face (< pump rate)
+    lift_kp: float = 400.0  # N m per rad/s of joint rate error
+    lift_ki: float = 800.0  # N m per rad of integrated rate error
+    lift_max: float = 400.0  # N m, largest lift torque on top of the equilibrium one
+    lift_stop_margin: float = 0.05  # rad, no lift this close to a pitch stop
+    rate_filter: float = 0.05  # s, time constant of the joint-rate estimate
+
+    def validate(self, where: str) -> None:
+        for name in ("lift_rate", "lift_max", "lift_stop_margin", "rate_filter"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"{where}: {name} must be > 0")
+        for name in ("lift_kp", "lift_ki"):
+            if not getattr(self, name) >= 0:
+                raise ConfigError(f"{where}: {name} must be >= 0")
+
+
+def active_params(params: Params) -> ActiveParams:
+    section, where = extra_section(params, "active")
+    if section is None:
+        return ActiveParams()
+    p = build_section(ActiveParams, {**dataclasses.asdict(ActiveParams()), **section}, where)
+    p.validate(where)
+    return p
 
 
 class OptimalActiveController(OptimalCrossingController):
@@ -56,10 +99,16 @@ class OptimalActiveController(OptimalCrossingController):
         self._row: tuple[np.ndarray, float] = (np.zeros(6), 0.0)  # this tick's (a, b)
         self._tau = 0.0  # N m, front joint: the last solved pump torque
         self._tau_solved: float | None = None  # this tick's, None until a solve succeeds
+        self.ap = active_params(params)
+        self._contacts: PlanarContacts | None = None
+        self._q_prev: float | None = None  # front pitch joint last tick, rad
+        self._rate = 0.0  # filtered psi rate, rad/s
+        self._lift_i = 0.0  # N m, integral of the lift loop
 
     def problem(self, cfg: PlanarConfig, contacts: PlanarContacts) -> tuple[np.ndarray, np.ndarray]:
         """The wrench rows only: the joint's row becomes the pump's box in :meth:`_solve`."""
         self._row = pitch_joint_row(self.geom, cfg, contacts)
+        self._contacts = contacts
         self._tau_solved = None
         return equilibrium(self.geom, cfg, contacts, pitch_passive=False)
 
@@ -88,10 +137,34 @@ class OptimalActiveController(OptimalCrossingController):
     def pump(
         self, est: Estimate, cfg: PlanarConfig, f: np.ndarray | None
     ) -> tuple[PumpMode, float, float]:
-        """TORQUE with the distribution's joint torque; the last one, decaying, without."""
+        """TORQUE with the distribution's joint torque (the last one, decaying, without one)
+        plus the lift loop's."""
         if f is not None and self._tau_solved is not None:
             self._tau = self._tau_solved
         else:
             self._tau *= self.cp.hold_decay
-        tau = max(-self.t_max, min(self.t_max, self._tau))
+        tau = self._tau + self._lift(float(est.joint_pitch[0]))
+        tau = max(-self.t_max, min(self.t_max, tau))
         return PumpMode.TORQUE, 0.0, tau if math.isfinite(tau) else 0.0
+
+    def _lift(self, q: float) -> float:
+        """The lift loop's torque (module docstring): psi's rate servoed to ``lift_rate``
+        towards raising the wheel at a face, nothing without one."""
+        ap, dt = self.ap, self.dt
+        if self._q_prev is not None and math.isfinite(q):
+            k = dt / (ap.rate_filter + dt)
+            self._rate += k * ((q - self._q_prev) / dt - self._rate)
+        self._q_prev = q if math.isfinite(q) else self._q_prev
+        c = self._contacts
+        face = None
+        if c is not None:
+            at_face = (c.normals[:, 1] < FACE_NORMAL_Z) & (c.gaps < self.cp.lift_gap)
+            face = int(np.argmax(at_face)) if at_face.any() else None
+        room = self.p.joints.pitch_limit - ap.lift_stop_margin
+        if face is None or not math.isfinite(q) or RAISE[face] * q >= room:
+            self._lift_i = 0.0
+            return 0.0
+        err = RAISE[face] * ap.lift_rate - self._rate
+        self._lift_i = max(-ap.lift_max, min(ap.lift_max, self._lift_i + ap.lift_ki * err * dt))
+        # psi gets 2 tau: half the loop's generalised force on the front joint.
+        return max(-ap.lift_max, min(ap.lift_max, 0.5 * (ap.lift_kp * err + self._lift_i)))
