@@ -18,7 +18,7 @@ from roburoc_driver.model.kinetostatics import (
     step_crossing,
 )
 from roburoc_driver.model.params import load_params
-from roburoc_driver.solvers.forces import contact_objective
+from roburoc_driver.solvers.forces import contact_objective, optimal_contact_forces
 from roburoc_driver.solvers.forces_box import optimal_contact_forces_boxed
 
 PARAMS = load_params()
@@ -106,3 +106,30 @@ def test_active_bound_is_higher_where_grip_is_short_and_passive_without_pump_tor
         PARAMS, 0.4, tol=0.04, check_pitch_limit=True, pitch_passive=False, pump_torque=1e-3
     )
     assert abs(weak - b["passive"]) <= 0.05
+
+
+def test_unbounded_without_the_box_is_searched_to_the_boxed_optimum():
+    """Two contacts squeezing each other (normals +x and -x on one line) make Psi unbounded
+    below once their normal force is free; boxed, the optimum is found by the search."""
+    # Columns (f_T, f_N) per contact -> (Fx, Fz, My), My = z Fx - x Fz about the origin.
+    pts = [(-1.0, 0.0), (1.0, 0.0), (0.0, -1.0)]
+    normals = [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0)]
+    cols = []
+    for (px, pz), (nx, nz) in zip(pts, normals, strict=True):
+        for vx, vz in ((nz, -nx), (nx, nz)):  # tangent, then normal
+            cols.append((vx, vz, pz * vx - px * vz))
+    G = np.array(cols).T
+    g = np.array([0.0, 100.0, 0.0])
+    a = np.zeros(6)
+    a[1] = 1.0  # the squeeze: contact 0's normal force
+    lo, hi = 10.0, 20.0
+    mu, w = 0.5, 0.01
+    assert optimal_contact_forces(G, g, mu, w).status == "unbounded"  # the row dropped
+    boxed = optimal_contact_forces_boxed(G, g, a, lo, hi, mu, w)
+    assert boxed.ok and boxed.solves > 3
+    x = cp.Variable(6)
+    t, n = x[0::2], x[1::2]
+    obj = w**2 * cp.sum_squares(t) - cp.sum(cp.log(mu * n - t) + cp.log(mu * n + t))
+    cp.Problem(cp.Minimize(obj), [G @ x == g, a @ x >= lo, a @ x <= hi]).solve(cp.CLARABEL)
+    assert abs(boxed.value - float(a @ x.value)) < 1e-3 * (hi - lo)
+    assert np.abs(boxed.solution.f - x.value).max() < 1e-2
