@@ -22,7 +22,9 @@ than 45 deg from vertical) a rate loop adds to the pump torque what turns the co
 at ``lift_rate`` in the direction that raises that wheel (front or rear: ``psi`` down; the
 middle: ``psi`` up, the outer wheels pressed down); the contact forces of the distribution
 stay what they were, the extra torque accelerates the joint.  It stops once the wheel is on
-top (its normal vertical again) and near a stop (``lift_stop_margin``).
+top (its normal vertical again) and near a stop (``lift_stop_margin``).  A rise of the map
+of ``prelift_height`` or more within ``prelift_distance`` ahead of the front wheel lifts the
+front module before it gets there, so that its bumper clears the face.
 
 During a crossing this controller owns the pump (TORQUE mode throughout; its torque is the
 distribution's plus the lift).  When no distribution is found the last equilibrium torque is
@@ -71,9 +73,12 @@ class ActiveParams:
     lift_max: float = 400.0  # N m, largest lift torque on top of the equilibrium one
     lift_stop_margin: float = 0.05  # rad, no lift this close to a pitch stop
     rate_filter: float = 0.05  # s, time constant of the joint-rate estimate
+    prelift_height: float = 0.2  # m, a rise of the map this tall ahead lifts the front early
+    prelift_distance: float = 0.5  # m, ahead of the front wheel's leading edge
 
     def validate(self, where: str) -> None:
-        for name in ("lift_rate", "lift_max", "lift_stop_margin", "rate_filter"):
+        names = ("lift_rate", "lift_max", "lift_stop_margin", "rate_filter", "prelift_height")
+        for name in (*names, "prelift_distance"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{where}: {name} must be > 0")
         for name in ("lift_kp", "lift_ki"):
@@ -147,6 +152,22 @@ class OptimalActiveController(OptimalCrossingController):
         tau = max(-self.t_max, min(self.t_max, tau))
         return PumpMode.TORQUE, 0.0, tau if math.isfinite(tau) else 0.0
 
+    def _face_wheel(self) -> int | None:
+        """The wheel to raise: the first loaded one against a face; else the front one when
+        the map rises by ``prelift_height`` within ``prelift_distance`` ahead of it (lifted
+        early, the front module's bumper clears the face and the wheel meets its corner)."""
+        c = self._contacts
+        if c is None:
+            return None
+        at_face = (c.normals[:, 1] < FACE_NORMAL_Z) & (c.gaps < self.cp.lift_gap)
+        if at_face.any():
+            return int(np.argmax(at_face))
+        x, z = (float(v) for v in c.centres[0])
+        lead = x + self.geom.r
+        ahead = np.linspace(lead, lead + self.ap.prelift_distance, 11)
+        rise = max(self.profile.height(float(xa)) for xa in ahead) - (z - self.geom.r)
+        return 0 if rise >= self.ap.prelift_height else None
+
     def _lift(self, q: float) -> float:
         """The lift loop's torque (module docstring): psi's rate servoed to ``lift_rate``
         towards raising the wheel at a face, nothing without one."""
@@ -155,11 +176,7 @@ class OptimalActiveController(OptimalCrossingController):
             k = dt / (ap.rate_filter + dt)
             self._rate += k * ((q - self._q_prev) / dt - self._rate)
         self._q_prev = q if math.isfinite(q) else self._q_prev
-        c = self._contacts
-        face = None
-        if c is not None:
-            at_face = (c.normals[:, 1] < FACE_NORMAL_Z) & (c.gaps < self.cp.lift_gap)
-            face = int(np.argmax(at_face)) if at_face.any() else None
+        face = self._face_wheel()
         room = self.p.joints.pitch_limit - ap.lift_stop_margin
         if face is None or not math.isfinite(q) or RAISE[face] * q >= room:
             self._lift_i = 0.0
