@@ -24,7 +24,9 @@ middle: ``psi`` up, the outer wheels pressed down); the contact forces of the di
 stay what they were, the extra torque accelerates the joint.  It stops once the wheel is on
 top (its normal vertical again) and near a stop (``lift_stop_margin``).  A rise of the map
 of ``prelift_height`` or more within ``prelift_distance`` ahead of the front wheel lifts the
-front module before it gets there, so that its bumper clears the face.
+front module before it gets there, so that its bumper clears the face: the distribution is
+then solved with the front wheel off the ground (its equilibrium torque is what holds the
+front module up) and the rate loop adds what turns the joint.
 
 During a crossing this controller owns the pump (TORQUE mode throughout; its torque is the
 distribution's plus the lift).  When no distribution is found the last equilibrium torque is
@@ -74,7 +76,7 @@ class ActiveParams:
     lift_stop_margin: float = 0.05  # rad, no lift this close to a pitch stop
     rate_filter: float = 0.05  # s, time constant of the joint-rate estimate
     prelift_height: float = 0.2  # m, a rise of the map this tall ahead lifts the front early
-    prelift_distance: float = 0.5  # m, ahead of the front wheel's leading edge
+    prelift_distance: float = 0.8  # m, ahead of the front wheel's leading edge
 
     def validate(self, where: str) -> None:
         names = ("lift_rate", "lift_max", "lift_stop_margin", "rate_filter", "prelift_height")
@@ -106,6 +108,8 @@ class OptimalActiveController(OptimalCrossingController):
         self._tau_solved: float | None = None  # this tick's, None until a solve succeeds
         self.ap = active_params(params)
         self._contacts: PlanarContacts | None = None
+        self._face: int | None = None  # this tick's wheel to raise
+        self._prelift = False  # ... raised ahead of a face, not against one
         self._q_prev: float | None = None  # front pitch joint last tick, rad
         self._rate = 0.0  # filtered psi rate, rad/s
         self._lift_i = 0.0  # N m, integral of the lift loop
@@ -114,6 +118,7 @@ class OptimalActiveController(OptimalCrossingController):
         """The wrench rows only: the joint's row becomes the pump's box in :meth:`_solve`."""
         self._row = pitch_joint_row(self.geom, cfg, contacts)
         self._contacts = contacts
+        self._face = self._face_wheel()
         self._tau_solved = None
         return equilibrium(self.geom, cfg, contacts, pitch_passive=False)
 
@@ -121,6 +126,8 @@ class OptimalActiveController(OptimalCrossingController):
         self, G: np.ndarray, g: np.ndarray, mu: float, loaded: np.ndarray
     ) -> tuple[np.ndarray | None, float, int, float]:
         """As the passive one, with ``|tau| <= pump_max_torque`` on the joint's row."""
+        if self._face == 0 and self._prelift and loaded[1:].all():
+            loaded = np.array([False, True, True])  # plan the front wheel off the ground
         cols = np.repeat(loaded, 2)
         ws = None if self.warm is None else self.warm[cols]
         a, b = self._row
@@ -157,6 +164,7 @@ class OptimalActiveController(OptimalCrossingController):
         the map rises by ``prelift_height`` within ``prelift_distance`` ahead of it (lifted
         early, the front module's bumper clears the face and the wheel meets its corner)."""
         c = self._contacts
+        self._prelift = False
         if c is None:
             return None
         at_face = (c.normals[:, 1] < FACE_NORMAL_Z) & (c.gaps < self.cp.lift_gap)
@@ -166,7 +174,8 @@ class OptimalActiveController(OptimalCrossingController):
         lead = x + self.geom.r
         ahead = np.linspace(lead, lead + self.ap.prelift_distance, 11)
         rise = max(self.profile.height(float(xa)) for xa in ahead) - (z - self.geom.r)
-        return 0 if rise >= self.ap.prelift_height else None
+        self._prelift = rise >= self.ap.prelift_height
+        return 0 if self._prelift else None
 
     def _lift(self, q: float) -> float:
         """The lift loop's torque (module docstring): psi's rate servoed to ``lift_rate``
@@ -176,7 +185,7 @@ class OptimalActiveController(OptimalCrossingController):
             k = dt / (ap.rate_filter + dt)
             self._rate += k * ((q - self._q_prev) / dt - self._rate)
         self._q_prev = q if math.isfinite(q) else self._q_prev
-        face = self._face_wheel()
+        face = self._face
         room = self.p.joints.pitch_limit - ap.lift_stop_margin
         if face is None or not math.isfinite(q) or RAISE[face] * q >= room:
             self._lift_i = 0.0
