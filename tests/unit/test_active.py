@@ -100,3 +100,22 @@ def test_pump_torque_stays_within_a_weak_pump():
     torques = [ctrl.step(est, _ref()).pump_torque for est in _estimates(height)]
     assert max(abs(t) for t in torques) <= 5.0 + 1e-9
     assert max(abs(t) for t in torques) > 4.0  # it binds: the limit is what limits
+
+
+def test_a_tall_step_ahead_lifts_the_front_module_before_the_face():
+    """0.30 m step (1.28 r, above the bumper plate's lower edge), the front wheel 0.4 m short
+    of the face on flat ground: the front wheel is planned off the ground and the pump
+    pulls it up (holding the front module's weight takes over 100 N m); a 0.1 m step does
+    not trigger it."""
+    for height, lifts in ((0.30, True), (0.10, False)):
+        ctrl = OptimalActiveController(PARAMS, PATH, _scene(height))
+        _warm(ctrl)
+        front_x = 2.0 - R - 0.4  # front axle, the step's face at x = 2
+        est = Estimate(1.0, front_x - PARAMS.geometry.axle_spacing, 0.0, 0.0, 0.3, 0.0)
+        cmd = ctrl.step(est, _ref())
+        if lifts:
+            assert cmd.info["f_N_front"] == 0.0 and cmd.info["f_N_middle"] > 0.0
+            assert cmd.pump_torque < -100.0
+        else:
+            assert cmd.info["f_N_front"] > 100.0
+            assert abs(cmd.pump_torque) < 20.0
