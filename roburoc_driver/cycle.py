@@ -213,7 +213,7 @@ class Cycle:
             events += [
                 Event(te, "configuration", text, None, text) for te, text in conf.take_events()
             ]
-        if not all(math.isfinite(w) for w in (*cmd.wheels, cmd.pump_target)):
+        if not all(math.isfinite(w) for w in (*cmd.wheels, cmd.pump_target, cmd.pump_torque)):
             text = f"controller {self.controller_name} produced a non-finite command {cmd.wheels}"
             events.append(Event(t, "safe-stop", text, None, f"SAFE STOP: {text}", "controller"))
             reason = safety.StopReason("controller", None, text)

@@ -13,7 +13,9 @@ optimal distribution two questions are exact linear programs:
   the optimum for a larger mu.
 
 Layout: ``f`` stacks ``(f_T, f_N)`` per contact; ``wheel_of[j]`` is contact j's wheel, whose
-torque ``r sum f_T`` over its contacts is bounded by ``r t_max[wheel]``.
+torque ``r sum f_T`` over its contacts is bounded by ``r t_max[wheel]``.  ``actuated=(E, u_max)``
+(optional) adds bounded actuator efforts ``u`` to the balance, ``G f + E u = g + b F`` with
+``|u| <= u_max`` (``optimal-active``: the pump's torque on the pitch row); None: none.
 """
 
 from __future__ import annotations
@@ -59,6 +61,18 @@ def _bounds(lim: ContactLimits) -> list[tuple[float | None, float | None]]:
     return [(None, None) if i % 2 == 0 else (0.0, lim.fn_max) for i in range(2 * lim.k)]
 
 
+Actuated = tuple[np.ndarray, np.ndarray]  # (E (rows of G, p), u_max (p,)): G f + E u, |u| <= u_max
+
+
+def _actuated(G: np.ndarray, actuated: Actuated | None) -> tuple[np.ndarray, list]:
+    """(E, bounds of u): no columns when ``actuated`` is None."""
+    if actuated is None:
+        return np.zeros((G.shape[0], 0)), []
+    E, u_max = actuated
+    E = np.asarray(E, dtype=float).reshape(G.shape[0], -1)
+    return E, [(-float(c), float(c)) for c in np.asarray(u_max, dtype=float).reshape(-1)]
+
+
 @dataclass(frozen=True)
 class Effort:
     """``F`` (N) and a distribution ``f`` achieving it; None when not even ``F`` at the
@@ -69,20 +83,29 @@ class Effort:
 
 
 def tractive_effort(
-    G: np.ndarray, g: np.ndarray, b: np.ndarray, lim: ContactLimits, sense: float = 1.0, cap=1e5
+    G: np.ndarray,
+    g: np.ndarray,
+    b: np.ndarray,
+    lim: ContactLimits,
+    sense: float = 1.0,
+    cap: float = 1e5,
+    actuated: Actuated | None = None,
 ) -> Effort | None:
-    """Largest (``sense`` +1) or smallest (-1) ``F`` in ``[-cap, cap]`` with ``G f = g + b F``,
-    ``f`` inside the closed cones and the torque limits.  None: no ``F`` at all (the robot
-    cannot even stand on these cones)."""
+    """Largest (``sense`` +1) or smallest (-1) ``F`` in ``[-cap, cap]`` with ``G f = g + b F``
+    (``+ E u`` on the left with ``actuated``), ``f`` inside the closed cones and the torque
+    limits.  None: no ``F`` at all (the robot cannot even stand on these cones)."""
     k2 = 2 * lim.k
-    c = np.zeros(k2 + 1)
+    E, u_bounds = _actuated(G, actuated)
+    p = E.shape[1]
+    c = np.zeros(k2 + p + 1)
     c[-1] = -sense
     T = lim.torque_rows()
     A_ub = np.vstack([_cone_rows(lim), T, -T])
-    A_ub = np.hstack([A_ub, np.zeros((A_ub.shape[0], 1))])
+    A_ub = np.hstack([A_ub, np.zeros((A_ub.shape[0], p + 1))])
     b_ub = np.concatenate([np.zeros(k2), lim.t_max, lim.t_max])
-    A_eq = np.hstack([G, -b.reshape(-1, 1)])
-    res = linprog(c, A_ub, b_ub, A_eq, g, bounds=_bounds(lim) + [(-cap, cap)], method="highs")
+    A_eq = np.hstack([G, E, -b.reshape(-1, 1)])
+    bounds = _bounds(lim) + u_bounds + [(-cap, cap)]
+    res = linprog(c, A_ub, b_ub, A_eq, g, bounds=bounds, method="highs")
     if res.status != 0:
         return None
     return Effort(float(res.x[-1]), res.x[:k2])
@@ -101,24 +124,32 @@ TIE_BREAK = 1e-3  # weight of the push against the violation (N per N): least vi
 
 
 def least_violation(
-    G: np.ndarray, g: np.ndarray, b: np.ndarray, lim: ContactLimits, push_max: float = 0.0
+    G: np.ndarray,
+    g: np.ndarray,
+    b: np.ndarray,
+    lim: ContactLimits,
+    push_max: float = 0.0,
+    actuated: Actuated | None = None,
 ) -> Violation | None:
-    """Minimise ``sum_j s_j - TIE_BREAK F`` over ``f``, ``s >= 0``, ``0 <= F <= push_max``:
-    ``G f = g + b F``, ``|f_T,j| <= mu_j f_N,j + s_j``, ``f_N >= 0``, torque limits.  None when
-    no distribution with non-negative normal forces balances ``g`` within the torques."""
+    """Minimise ``sum_j s_j - TIE_BREAK F`` over ``f``, ``s >= 0``, ``0 <= F <= push_max``
+    (and ``u`` with ``actuated``): ``G f (+ E u) = g + b F``, ``|f_T,j| <= mu_j f_N,j + s_j``,
+    ``f_N >= 0``, torque limits.  None when no distribution with non-negative normal forces
+    balances ``g`` within the torques."""
     k, k2 = lim.k, 2 * lim.k
-    n = k2 + k + 1  # f, s, F
+    E, u_bounds = _actuated(G, actuated)
+    p = E.shape[1]
+    n = k2 + k + p + 1  # f, s, u, F
     c = np.zeros(n)
     c[k2 : k2 + k] = 1.0
     c[-1] = -TIE_BREAK
-    cones = np.hstack([_cone_rows(lim), np.zeros((k2, k + 1))])
+    cones = np.hstack([_cone_rows(lim), np.zeros((k2, k + p + 1))])
     for j in range(k):
         cones[2 * j, k2 + j] = cones[2 * j + 1, k2 + j] = -1.0
-    T = np.hstack([lim.torque_rows(), np.zeros((len(lim.t_max), k + 1))])
+    T = np.hstack([lim.torque_rows(), np.zeros((len(lim.t_max), k + p + 1))])
     A_ub = np.vstack([cones, T, -T])
     b_ub = np.concatenate([np.zeros(k2), lim.t_max, lim.t_max])
-    A_eq = np.hstack([G, np.zeros((G.shape[0], k)), -b.reshape(-1, 1)])
-    bounds = _bounds(lim) + [(0.0, None)] * k + [(0.0, max(push_max, 0.0))]
+    A_eq = np.hstack([G, np.zeros((G.shape[0], k)), E, -b.reshape(-1, 1)])
+    bounds = _bounds(lim) + [(0.0, None)] * k + u_bounds + [(0.0, max(push_max, 0.0))]
     res = linprog(c, A_ub, b_ub, A_eq, g, bounds=bounds, method="highs")
     if res.status != 0:
         return None

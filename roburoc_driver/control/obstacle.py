@@ -26,9 +26,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from roburoc_driver.control.crossing_lp import ContactLimits, least_violation, tractive_effort
+from roburoc_driver.control.crossing_lp import (
+    Actuated,
+    ContactLimits,
+    least_violation,
+    tractive_effort,
+)
 from roburoc_driver.control.crossing_model import (
     FitWeights,
+    WheelContacts,
     body_jacobians,
     fit_configuration,
     profile_polyline,
@@ -51,7 +57,11 @@ from roburoc_driver.model.params import Params
 from roburoc_driver.model.terrain import Scene
 from roburoc_driver.planning.paths import Path
 from roburoc_driver.solvers import forces_fast
-from roburoc_driver.solvers.forces import ForceDistributionError, optimal_contact_forces
+from roburoc_driver.solvers.forces import (
+    ForceDistributionError,
+    ForceSolution,
+    optimal_contact_forces,
+)
 from roburoc_driver.vocabulary import Command, DriveMode, Estimate, PumpMode, Reference
 
 __all__ = [
@@ -120,13 +130,16 @@ class Solved:
     f: np.ndarray
     wheel_of: np.ndarray  # (k,) wheel of each contact
     extra: tuple[int, ...]  # wheels with a second contact, in column order after the primary
+    F: float = 0.0  # N, the push the distribution carries
 
 
 class OptimalCrossingController:
     """Optimal contact-force distribution in torque mode (module docstring, docs/crossing.md).
 
     Subclasses (``optimal-active``) override :meth:`problem` (the equilibrium rows) and
-    :meth:`pump` (the pump command); both are called from :meth:`step`."""
+    :meth:`pump` (the pump command), both called from :meth:`step`, and, with an actuator in
+    the balance, :meth:`actuated` (its columns, for the linear programs) and :meth:`solve`
+    (the distribution)."""
 
     mode = DriveMode.CST
 
@@ -163,6 +176,7 @@ class OptimalCrossingController:
         self._effort_cache: tuple | None = None  # (shape and mu, configuration, Effort)
         self.motion: np.ndarray | None = None  # last rolling-compatible motion d
         self.motion_wheel_speeds = np.ones(3)  # wheel-centre speeds along it (fastest 1)
+        self.contacts: WheelContacts | None = None  # this tick's contacts on the map
 
     # --- the two overridable parts ---------------------------------------------------------
     def problem(self, cfg: PlanarConfig, contacts: PlanarContacts) -> tuple[np.ndarray, np.ndarray]:
@@ -170,10 +184,27 @@ class OptimalCrossingController:
         of ``contacts``: passive pitch (pump off) by default."""
         return equilibrium(self.geom, cfg, contacts, pitch_passive=True)
 
-    def pump(self, est: Estimate, cfg: PlanarConfig, f: np.ndarray) -> tuple[PumpMode, float]:
-        """The pump command ``(mode, target)`` for the solved ``f`` (layout: ``self.solved``);
-        passive by default."""
+    def pump(
+        self, est: Estimate, cfg: PlanarConfig | None, f: np.ndarray | None
+    ) -> tuple[PumpMode, float] | tuple[PumpMode, float, float]:
+        """The pump command ``(mode, target)`` or ``(mode, target, joint torque)`` (TORQUE
+        mode: ``Command.pump_torque``) for the solved ``f`` (layout: ``self.solved``); ``cfg``
+        and ``f`` None on a tick that holds the last torques.  Passive by default."""
         return PumpMode.PASSIVE, 0.0
+
+    def actuated(self, G: np.ndarray) -> Actuated | None:
+        """Bounded actuator efforts in the balance for the linear programs, ``G f + E u = g +
+        b F`` with ``|u| <= u_max`` (``crossing_lp``); None (the default): none."""
+        return None
+
+    def solve(
+        self, G: np.ndarray, rhs: np.ndarray, lim: ContactLimits, warm: np.ndarray | None
+    ) -> ForceSolution:
+        """The optimal distribution for ``G f = rhs`` within the cones and the torque rows."""
+        return optimal_contact_forces(
+            G, rhs, float(lim.mu[0]), self.w, warm_start=warm,
+            limits=(lim.torque_rows(), lim.t_max),
+        )  # fmt: skip
 
     # --- model from the estimate -----------------------------------------------------------
     def measurements(self, est: Estimate) -> np.ndarray:
@@ -195,6 +226,7 @@ class OptimalCrossingController:
         """(G, g, number of primary contacts, contacts as (wheel, x, second?)): the loaded
         wheels' primary contacts first, then their second contacts."""
         wc = terrain_contacts(self.geom, self.profile, cfg, self.cp.foot_gap, self.poly)
+        self.contacts = wc
         loaded = wc.primary.gaps < self.cp.lift_gap
         if loaded.sum() < 2:  # airborne or off the map: take all three as touching
             loaded = np.ones(3, dtype=bool)
@@ -310,26 +342,25 @@ class OptimalCrossingController:
         if feasible:
             ws = self.warm if self.warm is not None and self.warm.shape == (G.shape[1],) else None
             try:
-                sol = optimal_contact_forces(
-                    G, g + b * F, float(lim.mu[0]), self.w, warm_start=ws,
-                    limits=(lim.torque_rows(), lim.t_max),
-                )  # fmt: skip
+                sol = self.solve(G, g + b * F, lim, ws)
                 stats["solve_ms"], stats["iterations"] = 1e3 * sol.solve_time_s, sol.iterations
                 if sol.ok:
                     self.warm = sol.f
                     return sol.f, STATUS_OPTIMAL, F, stats
             except (ForceDistributionError, ValueError):
                 pass
-        lv = least_violation(G, g, b, lim, push_max=max(F, 0.0))
+        lv = least_violation(G, g, b, lim, push_max=max(F, 0.0), actuated=self.actuated(G))
         if lv is None:
             return None, STATUS_ERROR, 0.0, stats
         stats["violation"] = lv.violation
         return lv.f, STATUS_INFEASIBLE, lv.F, stats
 
-    def _hold(self, v: float) -> Command:
+    def _hold(self, est: Estimate, v: float) -> Command:
         info = {"v": v, "status": STATUS_ERROR, "fallback": FALLBACK_HOLD}
         wheels, self.last_wheels = self.last_wheels, (0.0,) * 6  # held for one tick only
-        return Command(DriveMode.CST, wheels, info=info)
+        pump_mode, pump_target, *torque = self.pump(est, None, None)
+        torque_cmd = float(torque[0]) if torque else 0.0
+        return Command(DriveMode.CST, wheels, pump_mode, pump_target, torque_cmd, info=info)
 
     def _effort(
         self,
@@ -347,7 +378,7 @@ class OptimalCrossingController:
         if c is not None and c[0] == key and np.abs(cfg_vec - c[1]).max() < EFFORT_REUSE:
             hi = c[2]
         else:
-            hi = tractive_effort(G, g, b, lim, +1.0)
+            hi = tractive_effort(G, g, b, lim, +1.0, actuated=self.actuated(G))
             self._effort_cache = (key, cfg_vec, hi)
         if hi is None:  # not even standing still is inside the cones
             return (max(F_pi, 0.0), -math.inf, math.inf, False)
@@ -355,7 +386,7 @@ class OptimalCrossingController:
         upper = share * hi.F if hi.F > 0 else -math.inf
         lower = 0.0
         if F_pi < 0:
-            lo = tractive_effort(G, g, b, lim, -1.0)
+            lo = tractive_effort(G, g, b, lim, -1.0, actuated=self.actuated(G))
             lower = share * lo.F if lo is not None and lo.F < 0 else 0.0
         if upper == -math.inf:  # standing is feasible, pushing is not: the least violation
             return (max(F_pi, 0.0), hi.F, lower, False)
@@ -365,7 +396,7 @@ class OptimalCrossingController:
         v = self.schedule.next(ref, self.dt)  # 0 once done: the loop then brakes to a stop
         meas = self.measurements(est)
         if not (np.isfinite(meas).all() and math.isfinite(est.t)):
-            return self._hold(v)
+            return self._hold(est, v)
         cfg, rms = fit_configuration(
             self.geom, self.profile, meas, self.weights, self.fit, self.poly
         )
@@ -398,8 +429,8 @@ class OptimalCrossingController:
             self.integral += cp.speed_ki * err * self.dt
             self.integral = max(-cp.integral_max, min(cp.integral_max, self.integral))
         if f is None:
-            return self._hold(v)
-        return self._command(est, cfg, (G, g, b), f, lim, contacts, {
+            return self._hold(est, v)
+        return self._command(est, cfg, (G, g, b, F_used), f, lim, contacts, {
             "v": v, "ground_speed": speed, "F_pi": F_pi, "F_demand": F_used, "F_max": F_max,
             "share": self.sup.share, "status": status, "stalls": float(self.sup.stalls),
             "released": float(released), "spinning": float(spinning), "fit_rms": rms, **stats,
@@ -409,20 +440,21 @@ class OptimalCrossingController:
         self,
         est: Estimate,
         cfg: PlanarConfig,
-        rows: tuple[np.ndarray, np.ndarray, np.ndarray],
+        rows: tuple[np.ndarray, np.ndarray, np.ndarray, float],
         f: np.ndarray,
         lim: ContactLimits,
         contacts: list,
         info: dict[str, float],
     ) -> Command:
         wheel_of = lim.wheel_of
-        self.solved = Solved(*rows, f, wheel_of, tuple(w for w, _, e in contacts if e))
+        G, g, b, F = rows
+        self.solved = Solved(G, g, b, f, wheel_of, tuple(w for w, _, e in contacts if e), F)
         ft = np.array([f[0::2][wheel_of == i].sum() for i in range(3)])
         fn = np.array([f[1::2][wheel_of == i].sum() for i in range(3)])
         per_wheel = 0.5 * self.geom.r * ft  # within the limit: the solver's or the LP's bound
         wheels = tuple(float(t) for t in np.repeat(per_wheel, 2))  # FL FR ML MR RL RR
         self.last_wheels = wheels
-        pump_mode, pump_target = self.pump(est, cfg, f)
+        pump_mode, pump_target, *torque = self.pump(est, cfg, f)
         status = info["status"]
         info["fallback"] = FALLBACK_NONE if status == STATUS_OPTIMAL else FALLBACK_LEAST_VIOLATION
         info.update(contacts=float(len(contacts)), mu=float(lim.mu[0]), x_fit=cfg.x, z=cfg.z)
@@ -430,4 +462,5 @@ class OptimalCrossingController:
             info[f"f_T_{name}"] = float(a)
             info[f"f_N_{name}"] = float(c)
         info = {k: (float(x) if math.isfinite(x) else 0.0) for k, x in info.items()}
-        return Command(DriveMode.CST, wheels, pump_mode, pump_target, info=info)
+        torque_cmd = float(torque[0]) if torque else 0.0
+        return Command(DriveMode.CST, wheels, pump_mode, pump_target, torque_cmd, info=info)
