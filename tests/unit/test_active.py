@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 
 from roburoc_driver.control.active import OptimalActiveController
+from roburoc_driver.control.crossing_lp import ContactLimits, tractive_effort
 from roburoc_driver.control.obstacle import STATUS_OPTIMAL, OptimalCrossingController
 from roburoc_driver.control.registry import controller_names, make_controller
 from roburoc_driver.model.kinetostatics import PlanarGeometry, step_crossing
@@ -111,3 +112,29 @@ def test_a_tall_step_ahead_lifts_the_front_module_before_the_face():
         else:
             assert cmd.info["f_N_front"] > 100.0
             assert abs(cmd.pump_torque) < 20.0
+
+
+def test_the_pumps_column_widens_the_push_the_cones_allow():
+    """The largest push along the motion (``crossing_lp.tractive_effort``) on the rows the
+    active controller solved over a 0.8 r crossing at mu 0.4: with ``2 tau`` on the joint's
+    row (``|tau| <=`` the pump's limit) never below the passive one (the same LP without the
+    column), and positive at some configuration where the passive one is not."""
+    height, mu = 0.8 * R, 0.4
+    ctrl = OptimalActiveController(PARAMS, PATH, _scene(height, mu))
+    _warm(ctrl)
+    widened = 0
+    for est in _estimates(height):
+        ctrl.step(est, _ref())
+        s = ctrl.solved
+        if s is None:
+            continue
+        k = len(s.wheel_of)
+        lim = ContactLimits(np.full(k, mu), s.wheel_of, np.full(3, ctrl.t_max), 1e5)
+        passive = tractive_effort(s.G, s.g, s.b, lim)
+        active = tractive_effort(s.G, s.g, s.b, lim, actuated=ctrl.actuated(s.G))
+        assert active is not None
+        if passive is not None:
+            gain = active.F - passive.F
+            assert gain >= -1e-6 * max(1.0, abs(passive.F))
+        widened += active.F > 0 and (passive is None or passive.F <= 0)
+    assert widened >= 1
