@@ -16,7 +16,7 @@ from roburoc_driver.model.terrain import parse_scene
 from roburoc_driver.planning.crossing import CrossingPlanner, risers_on_path
 from roburoc_driver.planning.paths import parse_path
 from roburoc_driver.planning.planner import Planner, SpeedProfile
-from roburoc_driver.vocabulary import Command, DriveMode, Estimate, Reference
+from roburoc_driver.vocabulary import Command, DriveMode, Estimate, PumpMode, Reference
 
 STAIRS = "stairs:rise=0.12,run=0.35,steps=5,x=2"
 PARAMS = load_params()
@@ -187,3 +187,21 @@ def test_no_stall_is_counted_while_an_obstacle_holds_the_robot():
         t += 0.1
     assert crossing.active == "equal-rate" and not crossing.stalled
     assert not any("stalled" in n for n in crossing.notes)
+
+
+def test_handover_passes_a_crossing_controllers_pump_torque_through():
+    """optimal-active drives the pump in TORQUE mode through the handover: the mode and the
+    joint torque reach the command unchanged (the handover only adds its info)."""
+
+    class Torquing(Fixed):
+        def step(self, est: Estimate, ref: Reference) -> Command:
+            return Command(self.mode, (0.0,) * 6, PumpMode.TORQUE, 0.0, -230.0, {"v": 0.3})
+
+    h = HandoverController(Fixed(DriveMode.CSV, 1.0), {"optimal-active": lambda: Torquing(
+        DriveMode.CST, 0.0
+    )})  # fmt: skip
+    est = Estimate(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    ref = Reference(0.0, 0.0, 0.0, 0.0, 0.0, 0.3, 0.0, crossing="optimal-active")
+    cmd = h.step(est, ref)
+    assert cmd.pump_mode is PumpMode.TORQUE and cmd.pump_torque == -230.0
+    assert cmd.info["v"] == 0.3 and cmd.info["crossing"] == 1.0
