@@ -11,6 +11,7 @@ planner's handover notes as events.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 
 from roburoc_driver.vocabulary import Command, Controller, DriveMode, Estimate, Reference
@@ -62,4 +63,4 @@ class HandoverController:
         cmd = self.active.step(est, ref)
         info = dict(cmd.info)
         info["crossing"] = 0.0 if name is None else 1.0 + list(self.builders).index(name)
-        return Command(cmd.mode, cmd.wheels, cmd.pump_mode, cmd.pump_target, info)
+        return dataclasses.replace(cmd, info=info)  # every field kept (the pump's too)
