@@ -52,7 +52,7 @@ def _run_with(bus_spec, inject, seconds_path: str = "line:length=3"):
         out["result"] = run_driver(
             load_params(),
             bus_spec,
-            RunConfig(parse_path(seconds_path), speed=1.0, duration=15, clock="lockstep"),
+            RunConfig(parse_path(seconds_path), speed=1.0, duration=40, clock="lockstep"),
             None,
             progress=progress,
         )
@@ -88,7 +88,9 @@ def test_garbage_is_counted_per_id_and_the_run_completes(bus_spec, start_emulato
             bus.send(can.Message(arbitration_id=0x201, is_extended_id=False, data=b"\x01\x02\x03"))
             time.sleep(0.15)
 
-    result = _run_with(bus_spec, inject)
+    # 20 m: the run must outlast the ~0.9 s of injection however fast lockstep runs (a 3 m
+    # run ended before the last bad RPDO once lockstep got faster: 2 of 3 counted).
+    result = _run_with(bus_spec, inject, "line:length=20")
     s = result.summary()
     assert s["completed"] and not s["safe_stops"], s["safe_stop_reasons"]
     ignored = s["ignored_frames"]
