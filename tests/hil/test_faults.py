@@ -7,6 +7,7 @@ disk under the driver's log, a port in use and two emulators on one port.
 
 from __future__ import annotations
 
+import json
 import os
 import resource
 import signal
@@ -93,7 +94,7 @@ def test_lost_and_duplicated_frames_the_run_completes_losses_counted(fault, cloc
     args = ["--bus", str(spec), "--clock", clock, "--log", str(tmp_path / "emu.mcap")]
     with EmulatorProcess([*args, "--fault", fault]):
         result = _run(spec, tmp_path, clock=clock, length=3)
-    assert result.completed and not result.safe_stops
+    assert result.completed and not result.safe_stops, json.dumps(result.summary(), default=str)
     counts = _counters(tmp_path / "emu.mcap")["frame_faults"]
     if fault.startswith("drop"):
         assert counts["dropped"] > 0 and result.missing_tpdo_ticks > 0
