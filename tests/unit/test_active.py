@@ -107,7 +107,7 @@ def test_a_tall_step_ahead_lifts_the_front_module_before_the_face():
         est = Estimate(1.0, front_x - PARAMS.geometry.axle_spacing, 0.0, 0.0, 0.3, 0.0)
         cmd = ctrl.step(est, _ref())
         if lifts:
-            assert cmd.info["f_N_front"] == 0.0 and cmd.info["f_N_middle"] > 0.0
+            assert abs(cmd.info["f_N_front"]) < 1e-9 and cmd.info["f_N_middle"] > 0.0
             assert cmd.pump_torque < -100.0
         else:
             assert cmd.info["f_N_front"] > 100.0

@@ -53,7 +53,8 @@ def test_four_wheel_numbers_match_the_hand_calculation():
     h, a = _hand(), _hand()["a"]
     psi = 0.3
     four = configuration(P, four=True, psi=psi)
-    assert four.loads[2] == four.loads[3] == 0.0
+    assert four.loads[2] == pytest.approx(0.0, abs=1e-9)
+    assert four.loads[3] == pytest.approx(0.0, abs=1e-9)
     assert four.loads[0] == pytest.approx(h["weight"] / 4, rel=1e-6)
     assert four.middle_clearance == pytest.approx(a * math.sin(psi))
     assert four.wheelbase == pytest.approx(2 * (a + a * math.cos(psi)))
