@@ -41,6 +41,15 @@ def parse_spec(text: str, what: str) -> Spec:
 MAX_INPUT_BYTES = 8 * 1024 * 1024  # scene/parameter TOML, path CSV: far above any real one
 
 
+def is_input_file(text: str) -> bool:
+    """Whether a spec names an existing file.  A spec that cannot be a path (too long, a
+    NUL byte) is not one, rather than an OSError from the check."""
+    try:
+        return FsPath(text).is_file()
+    except (OSError, ValueError):
+        return False
+
+
 def read_input(path: FsPath, what: str, limit: int = MAX_INPUT_BYTES) -> str:
     """The text of an input file, its size checked by stat before anything is read (a 2 GB
     file is one clear error, not a swap storm)."""

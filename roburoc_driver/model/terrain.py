@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import ClassVar
 
 from roburoc_driver.errors import ConfigError
-from roburoc_driver.spec import parse_spec, read_input
+from roburoc_driver.spec import is_input_file, parse_spec, read_input
 
 FRICTION_KEYS = {"mu": None, "patch_mu": None, "patch_x": 0.0, "patch_length": 0.0}
 TYRE_MODELS = ("slip", "coulomb")  # the emulator's tyre-ground contact (params [tyre] model)
@@ -260,7 +260,7 @@ def scene_from_mapping(name: str, items: dict[str, object], default_mu: float = 
 
 def parse_scene(text: str, default_mu: float = 0.8) -> Scene:
     """``NAME[:key=value,...]`` or the path of a TOML scene file."""
-    if text.endswith(".toml") or Path(text).is_file():
+    if text.endswith(".toml") or is_input_file(text):
         path = Path(text)
         try:
             data = tomllib.loads(read_input(path, "scene file"))

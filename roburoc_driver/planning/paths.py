@@ -16,7 +16,7 @@ from pathlib import Path as FsPath
 import numpy as np
 
 from roburoc_driver.errors import ConfigError
-from roburoc_driver.spec import parse_spec, read_input
+from roburoc_driver.spec import is_input_file, parse_spec, read_input
 
 PATH_KINDS = {
     "line": {"length": 5.0},
@@ -169,7 +169,7 @@ def parse_path(spec: str) -> Path:
             spec, np.column_stack([x, v["amplitude"] * np.sin(2 * math.pi * x / v["wavelength"])])
         )
     p = FsPath(spec)
-    if p.suffix.lower() == ".csv" or p.is_file():
+    if p.suffix.lower() == ".csv" or is_input_file(spec):
         return _from_csv(p)
     raise ConfigError(f"bad path {spec!r}: expected line:, circle:, sine: or a CSV file of x,y")
 

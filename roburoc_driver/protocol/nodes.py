@@ -64,7 +64,7 @@ def node_name(node_id: int) -> str:
 
 def resolve_node(text: str) -> NodeSpec:
     """A node given by id ('9') or name ('inclinometer_middle')."""
-    if text.isdigit() and int(text) in BY_ID:
+    if text.isascii() and text.isdigit() and int(text) in BY_ID:
         return BY_ID[int(text)]
     if text in BY_NAME:
         return BY_NAME[text]

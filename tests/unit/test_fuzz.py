@@ -58,3 +58,18 @@ def test_two_worker_processes_run_every_case():
     rows = run_fuzz(2 * 60, seed=2, only=("spec", "pdo-decode"), say=lambda m: None, jobs=2)
     assert {r["target"]: r["cases"] for r in rows} == {"pdo-decode": 60, "spec": 60}
     assert [r["failure"] for r in rows] == [None, None]
+
+
+# Found by the 10^6-case run (`roburoc bench fuzz --cases 1000000 --jobs 2 --seed 12`).
+@pytest.mark.parametrize("parse", [parse_scene, parse_path])
+def test_a_spec_too_long_to_be_a_file_name_is_a_clear_error(parse):
+    with pytest.raises(ConfigError):
+        parse("flat:patch_length=" + "x" * 300 + ",height=1")  # is_file(): ENAMETOOLONG
+
+
+def test_a_node_given_in_non_ascii_digits_is_a_clear_error():
+    from firmware_emulator.emulator import parse_fault
+
+    for node in ("\u00b2", "\u0663"):  # superscript two passes isdigit(); Arabic-Indic three
+        with pytest.raises(ConfigError, match="unknown node"):
+            parse_fault(f"silence:node={node},at=1")
