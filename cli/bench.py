@@ -160,16 +160,24 @@ def forces(problems: int, seed: int, families: str, params_file: str | None, as_
     default=None,
     help="A running emulator's bus (remote:ws://127.0.0.1:PORT); default: a fresh emulator.",
 )
+@click.option("--load", type=int, default=0, show_default=True, help="CPU hogs run beside.")
 @params_option
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @handle_errors
 def flood(
-    rate: float, seconds: float, bus: str | None, params_file: str | None, as_json: bool
+    rate: float,
+    seconds: float,
+    bus: str | None,
+    load: int,
+    params_file: str | None,
+    as_json: bool,
 ) -> None:
     """Random frames onto the emulator's bus while a master runs the 100 Hz SYNC: TPDO delay
     after SYNC before and during the flood, every node's SDO response after it, and the
-    emulator's counts of what it refused."""
+    emulator's counts of what it refused; the CPU each process used during the flood; `--load
+    N` runs N CPU hogs beside."""
     from roburoc_driver.bench.flood import run_flood_bench
+    from roburoc_driver.bench.loop import cpu_hogs
     from roburoc_driver.errors import ConfigError
     from roburoc_driver.model.params import load_params
 
@@ -177,18 +185,21 @@ def flood(
         raise ConfigError("--rate must be in [1, 20000] frames/s")
     if not 0.5 <= seconds <= 600:
         raise ConfigError("--seconds must be in [0.5, 600]")
+    if not 0 <= load <= 64:
+        raise ConfigError("--load must be in [0, 64]")
     params = load_params(params_file)
     say = (lambda m: None) if as_json else (lambda m: click.echo(m, err=True))
     work = FsPath(tempfile.mkdtemp(prefix="roburoc-flood-"))
     try:
-        result = run_flood_bench(params, params_file, rate, seconds, bus, work, say)
+        with cpu_hogs(load):
+            result = run_flood_bench(params, params_file, rate, seconds, bus, work, say)
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    result["machine"] = machine()
+    result["machine"], result["load"] = machine(), load
     if as_json:
         print_json(result)
         return
-    click.echo(f"machine: {machine()}")
+    click.echo(f"machine: {machine()}; {load} CPU hogs beside")
     click.echo(f"sent {result['sent']} frames in {seconds:g} s (asked {rate:g}/s)")
     for phase in ("baseline", "flood"):
         t = result[phase]
@@ -206,6 +217,10 @@ def flood(
     if "emulator_counters" in result:
         click.echo(f"emulator counters: {json.dumps(result['emulator_counters'])}")
         click.echo(f"tracebacks in the emulator's output: {result['emulator_stderr_tracebacks']}")
+    for phase in ("baseline", "during_flood"):
+        shares = ", ".join(f"{k} {v:.2f}" for k, v in result[f"cpu_share_{phase}"].items())
+        click.echo(f"CPU {phase.replace('_', ' ')} (cores): {shares}")
+    click.echo(f"{result['realtime']}; load average {result['loadavg_1min']:.2f}")
 
 
 @bench.command("fuzz")

@@ -14,7 +14,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import can
@@ -42,6 +42,9 @@ class Hub(can.BusABC):
     def __init__(self, channel: str, *, block_clients: bool) -> None:
         self._vb = can.Bus(interface="virtual", channel=channel)
         self.listeners: Sequence[can.Listener] = ()
+        # frames from a link go through this first (the emulator's gate: what no node acts on
+        # is counted and dropped before a can.Message is made); None: all are delivered
+        self.admit: Callable[[list[Frame]], list[Frame]] | None = None
         self._dispatch = threading.RLock()
         self._links: list[LinkSocket] = []
         self._links_lock = threading.Lock()
@@ -149,14 +152,27 @@ class Hub(can.BusABC):
                     break
                 if not got or not got[0]:
                     continue
-                frames = got[0]
-                msgs = [_message(f) for f in frames]
-                self._deliver(msgs)
-                for msg in msgs:
-                    self._publish(msg)
-                self._to_links(frames, link)
+                self._from_link(link, self._drain(link, got[0]))
         finally:
             self._drop_link(link)
+
+    @staticmethod
+    def _drain(link: LinkSocket, frames: list[Frame]) -> list[Frame]:
+        """``frames`` and those of every further message already read off the socket (no
+        system call): a burst from one party is handled, and forwarded, as one message."""
+        while len(frames) < 4096 and (more := link.read(0.0)) is not None:
+            frames = frames + more[0]
+        return frames
+
+    def _from_link(self, link: LinkSocket, frames: list[Frame]) -> None:
+        with self._dispatch:  # the gate's counts, as the listeners, one thread at a time
+            wanted = self.admit(frames) if self.admit is not None else frames
+            if wanted:
+                self._deliver([_message(f) for f in wanted])
+        if len(self._vb.channel) > 1:  # python-can-remote clients see every frame
+            for f in frames:
+                self._publish(_message(f))
+        self._to_links(frames, link)
 
     def _drop_link(self, link: LinkSocket) -> None:
         with self._links_lock:

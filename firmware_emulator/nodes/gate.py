@@ -17,6 +17,8 @@ from typing import Any
 import can
 from canopen.network import MessageListener
 
+from roburoc_driver.protocol.batch import Frame
+
 log = logging.getLogger(__name__)
 
 
@@ -24,6 +26,24 @@ class Gate(MessageListener):
     def __init__(self, network: Any) -> None:
         super().__init__(network)
         self.counters: Counter[str] = Counter()
+
+    def admit(self, frames: list[Frame]) -> list[Frame]:
+        """The frames a subscriber acts on, the rest counted: the check of
+        :meth:`on_message_received` on the link's tuples, before any ``can.Message`` is made
+        (a flood of garbage costs a set lookup a frame, not a dispatch)."""
+        subscribers = self.network.subscribers
+        out = []
+        for frame in frames:
+            can_id, _, ext, rtr = frame
+            if ext:
+                self.counters["extended"] += 1
+            elif rtr:
+                self.counters["remote"] += 1
+            elif can_id not in subscribers:
+                self.counters["unused_id"] += 1
+            else:
+                out.append(frame)
+        return out
 
     def on_message_received(self, msg: can.Message) -> None:
         if msg.is_error_frame:

@@ -11,8 +11,10 @@ of the GIL by it.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import multiprocessing
+import os
 import random
 import threading
 import time
@@ -33,6 +35,7 @@ from roburoc_driver.protocol.nmt import COB_NMT, COB_SYNC
 from roburoc_driver.protocol.nodes import NODES
 from roburoc_driver.protocol.pdo import pdo_layouts
 from roburoc_driver.protocol.schedule import SyncSchedule, sync_counter
+from roburoc_driver.realtime import enter_realtime
 
 RATE_HZ = 100.0
 
@@ -64,13 +67,20 @@ def garbage(rng: random.Random, exclude: set[int]) -> can.Message:
     return can.Message(arbitration_id=can_id, is_extended_id=False, data=data)
 
 
-def flood(bus: str, rate: float, seconds: float, seed: int, sent: Any, started: Any) -> None:
-    """The flooding process: ``rate`` frames/s for ``seconds``, paced by the clock."""
+def flood(
+    bus: str, rate: float, seconds: float, seed: int, sent: Any, started: Any, cpu: Any
+) -> None:
+    """The flooding process: ``rate`` frames/s for ``seconds``, paced by the clock; ``cpu``:
+    the CPU seconds it spent flooding.  Normal priority: the master's SCHED_FIFO is
+    inherited through spawn, and the garbage stands for other parties on the bus, not for
+    work of the driver's host."""
+    with contextlib.suppress(OSError, AttributeError):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     b = open_bus(resolve_bus_spec(bus))
     rng = random.Random(seed)
     exclude = {COB_NMT, COB_SYNC, *tpdo_ids()}
     started.set()
-    n, t0 = 0, time.monotonic()
+    n, t0, c0 = 0, time.monotonic(), time.process_time()
     try:
         while (now := time.monotonic()) - t0 < seconds:
             due = int(rate * (now - t0))
@@ -80,6 +90,7 @@ def flood(bus: str, rate: float, seconds: float, seed: int, sent: Any, started: 
             time.sleep(0.0005)
     finally:
         sent.value = n
+        cpu.value = time.process_time() - c0
         b.shutdown()
 
 
@@ -110,12 +121,32 @@ class _Timing:
             d, self.delays, late, self.late = self.delays, [], self.late, 0
         a = np.array(d) if d else np.zeros(1)
         return {
+            "late_fraction": late / max(1, len(d) + late),
             "tpdos": len(d),
             "delay_p50_ms": float(np.percentile(a, 50)),
             "delay_p99_ms": float(np.percentile(a, 99)),
             "delay_max_ms": float(a.max()),
             "late_tpdos": late,
         }
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU of process ``pid`` so far (all its threads), from /proc; 0 when it
+    is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _shares(pids: dict[str, int], run: Callable[[], None]) -> dict[str, float]:
+    """Cores each process used while ``run`` ran (CPU seconds / wall seconds)."""
+    c0, t0 = {k: cpu_seconds(v) for k, v in pids.items()}, time.monotonic()
+    run()
+    wall = time.monotonic() - t0
+    return {k: round((cpu_seconds(v) - c0[k]) / wall, 3) for k, v in pids.items()}
 
 
 def _sync_loop(master: Master, timing: _Timing, stop: threading.Event) -> None:
@@ -168,7 +199,29 @@ def run_flood_bench(
     say: Callable[[str], None],
     baseline_s: float = 2.0,
 ) -> dict[str, object]:
-    """Against ``bus`` (a running emulator) or a fresh emulator process on a private port."""
+    """Against ``bus`` (a running emulator) or a fresh emulator process on a private port.
+    The measuring master runs as a realtime driver does (SCHED_FIFO, memory locked; as
+    granted, ``--no-realtime``'s variable opts out), before its threads start."""
+    rt = enter_realtime(params.loop.realtime_priority, manage_gc=False)
+    say(rt.message())
+    try:
+        return _run(params, params_file, rate, seconds, bus, workdir, say, baseline_s) | {
+            "realtime": rt.message()
+        }
+    finally:
+        rt.leave()
+
+
+def _run(
+    params: Params,
+    params_file: str | None,
+    rate: float,
+    seconds: float,
+    bus: str | None,
+    workdir: FsPath,
+    say: Callable[[str], None],
+    baseline_s: float,
+) -> dict[str, object]:
     emu = None
     log = workdir / "emulator.mcap"
     if bus is None:
@@ -189,16 +242,21 @@ def run_flood_bench(
         ticker.start()
         time.sleep(0.5)
         timing.take()
-        time.sleep(baseline_s)
+        pids = {"master": os.getpid()}
+        if emu is not None and emu.proc is not None:
+            pids["emulator"] = emu.proc.pid
+        cpu_base = _shares(pids, lambda: time.sleep(baseline_s))
         baseline = timing.take()
         say(f"flooding {rate:g} frames/s for {seconds:g} s")
         mp = multiprocessing.get_context("spawn")
-        sent, started = mp.Value("q", 0), mp.Event()
-        proc = mp.Process(target=flood, args=(str(spec), rate, seconds, 1, sent, started))
+        sent, started, cpu = mp.Value("q", 0), mp.Event(), mp.Value("d", 0.0)
+        args = (str(spec), rate, seconds, 1, sent, started, cpu)
+        proc = mp.Process(target=flood, args=args)
         proc.start()
         started.wait(30)
         timing.take()
-        proc.join(seconds + 30)
+        cpu_flood = _shares(pids, lambda: proc.join(seconds + 30))
+        cpu_flood["flooder"] = round(cpu.value / seconds, 3)
         during = timing.take()
         stop.set()
         ticker.join(2.0)
@@ -212,6 +270,11 @@ def run_flood_bench(
             "baseline": baseline,
             "flood": during,
             "sdo_after_flood": sdo,
+            # cores each process used before and during the flood (the flooder's own cost is
+            # the host's, not the emulator's: a real bus brings the garbage for free)
+            "cpu_share_baseline": cpu_base,
+            "cpu_share_during_flood": cpu_flood,
+            "loadavg_1min": os.getloadavg()[0],
         }
     finally:
         stop.set()

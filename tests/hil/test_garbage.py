@@ -12,7 +12,8 @@ import time
 import can
 import pytest
 
-from roburoc_driver.bus import open_bus
+from roburoc_driver.bus import BusSpec, open_bus
+from roburoc_driver.experiments.emulator_child import free_port
 from roburoc_driver.loop import RunConfig, run_driver
 from roburoc_driver.model.params import load_params
 from roburoc_driver.planning.paths import parse_path
@@ -121,3 +122,42 @@ def test_a_device_fault_frame_gets_a_safe_stop_naming_the_node(
     stops = result.safe_stops
     assert stops and stops[0]["kind"] == kind and stops[0]["node"].startswith(node), stops
     assert not result.completed
+
+
+def test_the_emulator_counts_what_it_refuses_and_forwards_every_frame(start_emulator, tmp_path):
+    """A burst of garbage from one party (read off the socket together, refused by the gate
+    before any dispatch) is counted once per frame in the emulator's log and reaches every
+    other party whole and in order: the bus is shared, the emulator only ignores it."""
+    from roburoc_driver.bench.flood import _emulator_counters
+
+    spec = BusSpec("remote", f"ws://127.0.0.1:{free_port()}")
+    emu = start_emulator(spec, log="emu.mcap")
+    sent = [(0x123, False, False, bytes([i % 256, 1])) for i in range(300)]
+    sent += [(0x1234, True, False, b"\x00")] * 40 + [(0x185, False, True, b"")] * 25
+    sent += [(0x2F0, False, False, b"")] * 35
+    observer, injector = open_bus(spec), open_bus(spec)
+    try:
+        for can_id, ext, rtr, data in sent:  # no pause: the frames pile up in the socket
+            injector.send(
+                can.Message(
+                    arbitration_id=can_id,
+                    is_extended_id=ext,
+                    is_remote_frame=rtr,
+                    data=data,
+                    dlc=len(data),
+                )
+            )
+        got, deadline = [], time.monotonic() + 10
+        while len(got) < len(sent) and time.monotonic() < deadline:
+            msg = observer.recv(0.5)
+            if msg is not None:
+                got.append(
+                    (msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, bytes(msg.data))
+                )
+    finally:
+        injector.shutdown()
+        observer.shutdown()
+    assert got == [(i, e, r, d) for i, e, r, d in sent]
+    emu.stop()
+    bus = _emulator_counters(tmp_path / "emu.mcap")["bus"]
+    assert bus == {"unused_id": 335, "extended": 40, "remote": 25}, bus
