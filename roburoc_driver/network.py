@@ -227,9 +227,11 @@ class Master:
 
     @property
     def heartbeat_limit_ms(self) -> int:
-        """A node (or, on the nodes, the master) silent this long is lost."""
+        """A node (or, on the nodes, the master) silent this long is lost: ``heartbeat_misses``
+        periods and the producers' jitter (a heartbeat due at 3 periods comes a few ms late;
+        without the margin two lost in a row would read as three)."""
         b = self.params.bus
-        return int(b.heartbeat_ms * b.heartbeat_misses * self.tolerance)
+        return int((b.heartbeat_ms * b.heartbeat_misses + b.heartbeat_margin_ms) * self.tolerance)
 
     def for_lockstep(self) -> None:
         """In lockstep both processes run flat out and may starve each other's heartbeat

@@ -235,7 +235,12 @@ class FirmwareNode:
         self._flush_emcy(now_wall)
         if self.heartbeat_ms and now_wall >= self._next_heartbeat:
             self.network.send_message(COB_HEARTBEAT + self.spec.node_id, bytes([self.nmt_state]))
-            self._next_heartbeat = now_wall + self.heartbeat_ms / 1000.0
+            # A device's timer: one period after the beat was due, not after it went out (the
+            # service thread's 5 ms step made each period ~103 ms, so the third next heartbeat
+            # after a last one came past 3 periods).  Far behind (a stall): restart from now.
+            period = self.heartbeat_ms / 1000.0
+            due = self._next_heartbeat + period
+            self._next_heartbeat = due if due > now_wall else now_wall + period
         last = self.last_master_heartbeat
         if self.master_timeout_s and last is not None and now_wall - last > self.master_timeout_s:
             self.last_master_heartbeat = None

@@ -143,6 +143,7 @@ class Bus:
     bitrate: int
     heartbeat_ms: int
     heartbeat_misses: int
+    heartbeat_margin_ms: int  # the consumer time is misses x period + this (producer jitter)
     lockstep_tolerance: float
     master_node_id: int
     boot_timeout_s: float

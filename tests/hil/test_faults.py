@@ -81,8 +81,9 @@ def test_sigkilled_emulator_is_a_safe_stop_exit_3_naming_the_silent_nodes(tmp_pa
     events = [(lt, m) for _, lt, m in read_messages(log, {"/driver/events"}, res)]
     assert not res.truncated, "the driver's log was not closed"
     stop_ns = next(lt for lt, m in events if m["kind"] == "safe-stop")
-    # the last heartbeat came at most one period before the kill: 3 periods + one tick
-    assert 0 < (stop_ns - t_kill) / 1e6 <= 300 + 20
+    # the last heartbeat came at most one period before the kill: 3 periods + the
+    # consumer margin (bus.heartbeat_margin_ms) + one tick
+    assert 0 < (stop_ns - t_kill) / 1e6 <= 300 + 10 + 20
 
 
 # Loss in realtime: in lockstep each missing TPDO costs its 0.2 s wait, a slow test.
