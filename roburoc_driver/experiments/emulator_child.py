@@ -20,16 +20,35 @@ from roburoc_driver.errors import BusError
 PARENT_ENV = "ROBUROC_EMULATOR_PARENT"
 
 
+ORPHAN_POLL_S = 0.2  # how often the child looks whether its parent is still there
+ORPHAN_GRACE_S = 1.0  # then this long for its clean stop (logs closed) before it just exits
+
+
 def die_with_parent(parent_pid: int) -> None:
-    """In the child, after exec: SIGTERM when the parent dies (PR_SET_PDEATHSIG, Linux), so a
-    killed `sim` or Dask worker leaves no emulator; exit now if the parent already died
-    between fork and here.  Set after exec, not in ``preexec_fn``: that is unsafe in a
-    threaded parent (a Dask worker runs trials in an executor thread).  Linux sends the
-    signal when the *thread* that forked exits: the trial's thread, alive until ``stop``."""
+    """In the child, after exec: never outlive the parent.  SIGTERM when the parent dies
+    (PR_SET_PDEATHSIG, Linux), and a thread that polls ``getppid()`` for what that misses:
+    the signal follows the *thread* that forked (the trial's thread in a Dask worker), not
+    the process, and a clean stop that hangs would keep the child forever.  Orphaned, the
+    child stops cleanly (SIGTERM to itself) and exits after :data:`ORPHAN_GRACE_S` in any
+    case.  Exit now if the parent already died between fork and here.  Set after exec, not
+    in ``preexec_fn``: that is unsafe in a threaded parent.  The signal mask is inherited
+    from the thread that started the child: SIGTERM and SIGINT blocked there (a framework's
+    worker thread) would keep every stop pending, so they are unblocked first."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM, signal.SIGINT})
     with contextlib.suppress(OSError, AttributeError):
         ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     if os.getppid() != parent_pid:
         os._exit(1)
+    watch = threading.Thread(target=_watch_parent, args=(parent_pid,), name="parent", daemon=True)
+    watch.start()
+
+
+def _watch_parent(parent_pid: int) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(ORPHAN_POLL_S)
+    os.kill(os.getpid(), signal.SIGTERM)  # the clean stop (serve's handler)
+    time.sleep(ORPHAN_GRACE_S)
+    os._exit(3)
 
 
 def free_port() -> int:

@@ -47,6 +47,13 @@ def _pids(pid: int) -> list[int]:
     return pids
 
 
+def _running(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
 def listening(pid: int) -> list[tuple[str, str]]:
     """(local address hex, port hex) of every TCP socket the process tree listens on."""
     inodes = set().union(*(_inodes(p) for p in _pids(pid)))
@@ -90,8 +97,13 @@ def _driver(tmp_path):
     time.sleep(2.0)  # the driver connected and booting or running
 
     def stop() -> None:
+        tree = _pids(proc.pid)  # the emulator child (and its writer) must go with it
         proc.terminate()
         proc.wait(20)
+        deadline = time.monotonic() + 5.0
+        while (left := [p for p in tree if _running(p)]) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not left, f"`roburoc sim` terminated, its children {left} still run"
 
     return proc.pid, stop
 
