@@ -83,6 +83,7 @@ SUMMARY_KEYS = (
     "bus_load_percent",
     "safe_stops",
     "completed",
+    "ended",
     "loop_s",
     "wall_s",
     "real_time_factor",

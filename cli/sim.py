@@ -129,6 +129,7 @@ def sim(
             "bus_load_percent",
             "safe_stops",
             "completed",
+            "ended",
             "real_time_factor",
             "run_dir",
         )

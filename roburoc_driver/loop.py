@@ -183,11 +183,22 @@ class RunResult:
             "safe_stops": len(self.safe_stops),
             "safe_stop_reasons": [s["text"] for s in self.safe_stops],
             "completed": self.completed,
+            "ended": run_end(self.events),
             "bus_lost": self.bus_lost,
             "loop_s": self.sim_s,
             "wall_s": self.wall_s,
             "real_time_factor": self.sim_s / self.wall_s if self.wall_s > 0 else 0.0,
         }
+
+
+def run_end(events: list[dict]) -> str:
+    """Why the run ended, from its events: the first safe stop, else the end of the path or
+    of the time (``done``); "not ended" when neither came (an interrupted run)."""
+    stop = next((e for e in events if e["kind"] == "safe-stop"), None)
+    if stop is not None:
+        return f"safe stop: {stop['text']}"
+    done = next((e for e in events if e["kind"] == "done"), None)
+    return done["text"] if done is not None else "not ended"
 
 
 class Loop:

@@ -22,6 +22,7 @@ from roburoc_driver.experiments.truth import Truth, tracking_metrics
 from roburoc_driver.logs import canframes
 from roburoc_driver.logs import truth as logs_truth
 from roburoc_driver.logs.inspect import McapScan, run_files
+from roburoc_driver.loop import run_end
 from roburoc_driver.network import EMCY_TEXT
 from roburoc_driver.planning import paths
 from roburoc_driver.protocol.budget import frame_bits_worst
@@ -203,6 +204,7 @@ def loop_figures(st: DriverStats) -> dict[str, Any]:
         "safe_stops": len(stops),
         "safe_stop_reasons": [e["text"] for e in stops],
         "completed": any(e["kind"] == "done" and e["text"] == "path complete" for e in ev),
+        "ended": run_end(ev),
         "rate_hz": 1.0 / period if period > 0 else 0.0,
         "loop_s": sim_s,
         "wall_s": wall_s,

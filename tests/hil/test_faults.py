@@ -53,6 +53,7 @@ def test_every_node_type_silenced_is_a_safe_stop_naming_it(node, start_emulator,
     start_emulator(spec, "--fault", f"silence:node={node},at=0.5")
     result = _run(spec, tmp_path)
     assert [s["node"] for s in result.safe_stops] == [node]
+    assert result.summary()["ended"].startswith(f"safe stop: {node}")
     # silenced 0.5 s after OPERATIONAL, found silent within 3 heartbeats (300 ms) + slack
     assert 0.5 < result.safe_stops[0]["t"] < 0.5 + 0.3 + 0.3
     assert not result.completed
@@ -96,6 +97,7 @@ def test_lost_and_duplicated_frames_the_run_completes_losses_counted(fault, cloc
     with EmulatorProcess([*args, "--fault", fault]):
         result = _run(spec, tmp_path, clock=clock, length=3)
     assert result.completed and not result.safe_stops, json.dumps(result.summary(), default=str)
+    assert result.summary()["ended"] == "path complete"
     counts = _counters(tmp_path / "emu.mcap")["frame_faults"]
     if fault.startswith("drop"):
         assert counts["dropped"] > 0 and result.missing_tpdo_ticks > 0

@@ -29,6 +29,7 @@ def test_summary_figures(run):
     s = summarize(run)
     assert s["ticks"] == 200 and s["rate_hz"] == pytest.approx(100.0)
     assert s["completed"] and s["safe_stops"] == 0 and s["bad_frames"] == 0
+    assert s["ended"] == "path complete"
     assert s["lateness_max_ms"] == pytest.approx(0.4)
     assert s["lateral_error_max_m"] == pytest.approx(0.01, rel=1e-3)  # |0.01 sin t|, t <= 2 s
     assert s["frames_per_node"]["drive_FL"]["TPDO1 rx"] == 200
