@@ -161,6 +161,12 @@ def forces(problems: int, seed: int, families: str, params_file: str | None, as_
     help="A running emulator's bus (remote:ws://127.0.0.1:PORT); default: a fresh emulator.",
 )
 @click.option("--load", type=int, default=0, show_default=True, help="CPU hogs run beside.")
+@click.option(
+    "--master-normal",
+    is_flag=True,
+    help="The measuring master at normal priority (the emulator keeps its SCHED_FIFO; "
+    "ROBUROC_NO_REALTIME=1 takes it from both).",
+)
 @params_option
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @handle_errors
@@ -169,6 +175,7 @@ def flood(
     seconds: float,
     bus: str | None,
     load: int,
+    master_normal: bool,
     params_file: str | None,
     as_json: bool,
 ) -> None:
@@ -192,7 +199,16 @@ def flood(
     work = FsPath(tempfile.mkdtemp(prefix="roburoc-flood-"))
     try:
         with cpu_hogs(load):
-            result = run_flood_bench(params, params_file, rate, seconds, bus, work, say)
+            result = run_flood_bench(
+                params,
+                params_file,
+                rate,
+                seconds,
+                bus,
+                work,
+                say,
+                master_realtime=not master_normal,
+            )
     finally:
         shutil.rmtree(work, ignore_errors=True)
     result["machine"], result["load"] = machine(), load

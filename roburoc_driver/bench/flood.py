@@ -198,11 +198,13 @@ def run_flood_bench(
     workdir: FsPath,
     say: Callable[[str], None],
     baseline_s: float = 2.0,
+    master_realtime: bool = True,
 ) -> dict[str, object]:
     """Against ``bus`` (a running emulator) or a fresh emulator process on a private port.
-    The measuring master runs as a realtime driver does (SCHED_FIFO, memory locked; as
-    granted, ``--no-realtime``'s variable opts out), before its threads start."""
-    rt = enter_realtime(params.loop.realtime_priority, manage_gc=False)
+    The measuring master runs as a realtime driver does (SCHED_FIFO, memory locked, as
+    granted; ``master_realtime`` False: normal priority, the emulator keeps its own),
+    before its threads start."""
+    rt = enter_realtime(params.loop.realtime_priority if master_realtime else 0, manage_gc=False)
     say(rt.message())
     try:
         return _run(params, params_file, rate, seconds, bus, workdir, say, baseline_s) | {
