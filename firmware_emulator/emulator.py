@@ -116,6 +116,9 @@ class _Network(canopen.Network):
         super().send_message(can_id, data, remote)
 
 
+STOP_TICK_WAIT_S = 3.0  # how long a stop waits for the lockstep tick under way
+
+
 class Emulator:
     def __init__(
         self,
@@ -367,8 +370,12 @@ class Emulator:
 
     def stop(self) -> None:
         self._stop.set()
-        with self._tick_lock:
-            pass  # a lockstep tick under way ends before the world and the log close
+        # A lockstep tick under way ends before the world and the log close; one stuck in a
+        # send to a party that stopped reading must not keep the emulator from stopping.
+        if self._tick_lock.acquire(timeout=STOP_TICK_WAIT_S):
+            self._tick_lock.release()
+        else:
+            log.warning("a lockstep tick did not end within %g s; stopping", STOP_TICK_WAIT_S)
         for t in self._threads:
             t.join(timeout=2.0)
         if getattr(self, "network", None) is not None and self.network.faults:
