@@ -160,9 +160,10 @@ class Hub(can.BusABC):
     def _drain(link: LinkSocket, frames: list[Frame]) -> list[Frame]:
         """``frames`` and those of every further message already read off the socket (no
         system call): a burst from one party is handled, and forwarded, as one message."""
-        while len(frames) < 4096 and (more := link.read(0.0)) is not None:
-            frames = frames + more[0]
-        return frames
+        out = list(frames)
+        while len(out) < 4096 and (more := link.read(0.0)) is not None:
+            out.extend(more[0])
+        return out
 
     def _from_link(self, link: LinkSocket, frames: list[Frame]) -> None:
         with self._dispatch:  # the gate's counts, as the listeners, one thread at a time
