@@ -19,6 +19,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Protocol
 
+import orjson
 from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
@@ -46,6 +47,21 @@ def _finite(obj: Any) -> Any:
     if isinstance(obj, list | tuple):
         return [_finite(v) for v in obj]
     return obj
+
+
+def encode_json(message: dict[str, Any]) -> bytes:
+    """Compact JSON; inf and NaN (JSON has none) as null, "not available".  orjson: ~1 us
+    a driver record where the standard library's float formatting took ~30 (the driver
+    writes six a tick); the same values when read back.  What orjson refuses (a non-string
+    key, an int beyond 64 bits) goes through the standard library as before."""
+    try:
+        return orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY)
+    except TypeError:
+        pass
+    try:
+        return json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+    except ValueError:
+        return json.dumps(_finite(message), separators=(",", ":"), allow_nan=False).encode()
 
 
 class McapLog:
@@ -95,11 +111,7 @@ class McapLog:
         return cid
 
     def write(self, topic: str, message: dict[str, Any], log_time_ns: int | None = None) -> None:
-        try:
-            data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
-        except ValueError:  # JSON has no inf/NaN: they are logged as null ("not available")
-            data = json.dumps(_finite(message), separators=(",", ":"), allow_nan=False).encode()
-        self.write_bytes(topic, data, log_time_ns)
+        self.write_bytes(topic, encode_json(message), log_time_ns)
 
     def write_bytes(self, topic: str, data: bytes, log_time_ns: int | None = None) -> None:
         """One message already encoded for its channel."""
