@@ -52,9 +52,6 @@ class WheelContact:
     face_tangential: float = 0.0
     normal_dir: tuple[float, float, float] = (0.0, 0.0, 1.0)  # of the main contact
     slip_power: float = 0.0  # W, sum over contact points of |F_T . v_slip|
-    # Every contact point with the terrain, in the order the truth sums them (by ground body
-    # in ``ground_ids`` order, then pybullet's): (normal force N, friction force x, y, z)
-    points: tuple[tuple[float, float, float, float], ...] = ()
 
 
 def tyre_dynamics(client, body: int, link: int, ph: Physics) -> None:
@@ -107,19 +104,18 @@ def wheel_contacts(
     (``states``: the wheels' ``getLinkStates`` with velocities, ``points``: the robot's
     ``getContactPoints``, when already read)."""
     index = {link: i for i, link in enumerate(wheel_links)}
-    rank = {g: k for k, g in enumerate(ground_ids)}
+    grounds = set(ground_ids)
     if states is None:
         states = client.getLinkStates(robot, list(wheel_links), computeLinkVelocity=1)
     if points is None:
         points = client.getContactPoints(bodyA=robot)
     zero = (0.0, 0.0, 0.0)
-    acc = [[0.0, zero, 0.0, zero, 0.0, -1.0, (0.0, 0.0, 1.0), []] for _ in index]
+    acc = [[0.0, zero, 0.0, zero, 0.0, -1.0, (0.0, 0.0, 1.0)] for _ in index]
     # Unrolled 3-vectors (the same float operations as _cross and _dot): this runs on every
     # physics step, for every contact point.
     for cp in points:
         i = index.get(cp[3])
-        g = rank.get(cp[2])
-        if i is None or g is None:
+        if i is None or cp[2] not in grounds:
             continue
         n = cp[7]  # on the ground, towards the wheel
         f1, d1, f2, d2 = cp[10], cp[11], cp[12], cp[13]
@@ -130,35 +126,18 @@ def wheel_contacts(
         vx, vy, vz = vx + (wy * az - wz * ay), vy + (wz * ax - wx * az), vz + (wx * ay - wy * ax)
         a = acc[i]
         k = 0 if n[2] >= FACE_NZ else 2
-        fn = cp[9]
-        a[k] += fn
+        a[k] += cp[9]
         s0, s1, s2 = a[k + 1]
         a[k + 1] = (s0 + ft0, s1 + ft1, s2 + ft2)
         a[4] += abs(ft0 * vx + ft1 * vy + ft2 * vz)
-        if fn > a[5]:
-            a[5], a[6] = fn, tuple(n)
-        a[7].append((g, fn, ft0, ft1, ft2))
+        if cp[9] > a[5]:
+            a[5], a[6] = cp[9], tuple(n)
     return [
         WheelContact(
-            a[0],
-            math.sqrt(_dot(a[1], a[1])),
-            a[2],
-            math.sqrt(_dot(a[3], a[3])),
-            a[6],
-            a[4],
-            _by_ground(a[7]),
+            a[0], math.sqrt(_dot(a[1], a[1])), a[2], math.sqrt(_dot(a[3], a[3])), a[6], a[4]
         )
         for a in acc
     ]
-
-
-def _by_ground(
-    points: list[tuple[int, float, float, float, float]],
-) -> tuple[tuple[float, float, float, float], ...]:
-    """A wheel's points grouped by ground body (a stable sort: pybullet's order within)."""
-    if any(p[0] != points[0][0] for p in points):
-        points = sorted(points, key=lambda p: p[0])
-    return tuple(p[1:] for p in points)
 
 
 class SlipTyres:

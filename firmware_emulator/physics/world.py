@@ -406,17 +406,23 @@ class World:
         )
 
     def contacts(self) -> list[Contact]:
-        """Each wheel's totals over its contact points with the terrain, summed in the order
-        of one query per (wheel, ground body) pair, as the truth always has."""
+        # One query for the whole robot, binned by (wheel link, ground body) in pybullet's
+        # order; summed in the same order and float operations as one query per pair was.
+        points: dict[tuple[int, int], list[Any]] = {}
+        for cp in self._contact_points():
+            if cp[4] == -1:
+                points.setdefault((cp[3], cp[2]), []).append(cp)
         out = []
-        for w in self._measured_tyres():
+        for j in self.wheel_joints:
             n = 0.0
             fx = fy = fz = 0.0
-            for pn, f0, f1, f2 in w.points:
-                n += pn
-                fx += f0
-                fy += f1
-                fz += f2
+            for g in self.ground_ids:
+                for cp in points.get((j, g), ()):
+                    n += cp[9]
+                    f1, d1, f2, d2 = cp[10], cp[11], cp[12], cp[13]
+                    fx += f1 * d1[0] + f2 * d2[0]
+                    fy += f1 * d1[1] + f2 * d2[1]
+                    fz += f1 * d1[2] + f2 * d2[2]
             # numpy's dot, as np.linalg.norm computes it (bit for bit: the truth of before,
             # tests/hil/test_tyre.py), without norm's Python-level checks
             f = np.array([fx, fy, fz])
