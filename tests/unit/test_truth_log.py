@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import random
+
 import pytest
 
 from roburoc_driver.logs.proto import decoder
@@ -13,6 +15,7 @@ from roburoc_driver.logs.truth import (
     EmulatorEvent,
     TruthLog,
     TruthState,
+    _encode_fields,
     load_truth,
 )
 
@@ -46,6 +49,38 @@ def test_a_protobuf_reader_decodes_every_field_with_the_schema_in_the_file():
     assert len(data) == STATE_DTYPE.itemsize  # every field present: the fixed layout
     # zeros too (proto3 would omit them when its own encoder writes them)
     assert decoder("protobuf", STATE_SCHEMA_NAME, STATE_SCHEMA)(data) == s.to_json()
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_every_value_lands_in_its_own_field(seed):
+    """Distinct values everywhere (a swap inside a field would show), zeros and ints among
+    them: the schema's decoder gives each back, and the bytes are the field-by-field ones."""
+    rng = random.Random(seed)
+    pool = [0.0, -0.0, 3, 1e-310, 1e300]
+
+    def v() -> float:
+        return pool.pop() if pool and rng.random() < 0.2 else rng.uniform(-1e3, 1e3)
+
+    def vs(n: int) -> tuple[float, ...]:
+        return tuple(v() for _ in range(n))
+
+    s = TruthState(
+        *vs(8),
+        wheel_speeds=vs(6),
+        wheel_torques=vs(6),
+        pitch_joints=vs(2),
+        coupling_torque=v(),
+        roll_joints=vs(2),
+        contacts=tuple(Contact(*vs(6)) for _ in range(6)),
+        wheel_velocities=vs(18),
+        slip_ratios=vs(6),
+        mu_available=vs(6),
+        slip_power=vs(6),
+    )
+    data = s.encode()
+    back = decoder("protobuf", STATE_SCHEMA_NAME, STATE_SCHEMA)(data)
+    assert back == s.to_json()  # doubles written and read back, not computed
+    assert data == _encode_fields(s)
 
 
 def test_written_truth_reads_back(tmp_path):
