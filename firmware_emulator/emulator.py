@@ -305,7 +305,10 @@ class Emulator:
         split.physics_s += t2 - t1
         if self.log and world.steps % self.params.physics.truth_decimation == 0:
             t_ns = time.time_ns() if self.clock is Clock.REALTIME else int(round(world.t * 1e9))
-            self.log.state(world.truth(), t_ns)
+            if isinstance(self.log, TruthWriterProcess):  # the record made in the writer
+                self.log.sample(world.truth_sample(), t_ns)
+            else:
+                self.log.state(world.truth(), t_ns)
             split.logging_s += time.perf_counter() - t2
 
     def _lockstep_tick(self, counter: int | None) -> None:

@@ -9,7 +9,9 @@ never drops a record.
 
 :class:`TruthWriterProcess` does the same in a child process (``python -m
 firmware_emulator.truth_writer PATH``, batches pickled down its stdin): the encoding then
-takes none of the emulator's GIL, which its lockstep tick holds nearly all the time.  The
+takes none of the emulator's GIL, which its lockstep tick holds nearly all the time, and
+nor does making the record: the tick hands over what it read of the physics state
+(``physics/truth_sample.py``: :meth:`_Batches.sample`), the writer makes the record.  The
 pipe is the bounded queue (a full pipe blocks the tick); the child ends at end of input,
 so it never outlives the emulator, and ignores SIGINT/SIGTERM until then (a Ctrl-C reaches
 the whole process group: the emulator stops cleanly and closes the pipe, the child writes
@@ -27,6 +29,7 @@ import threading
 import time
 from typing import Any
 
+from firmware_emulator.physics.truth_sample import TruthSample, truth_state
 from roburoc_driver.errors import ConfigError
 from roburoc_driver.logs.truth import EmulatorEvent, TruthLog, TruthState
 
@@ -49,6 +52,10 @@ class _Batches:
     def state(self, s: TruthState, t_ns: int) -> None:
         self._add(("state", s, t_ns), flush=False)
 
+    def sample(self, s: TruthSample, t_ns: int) -> None:
+        """A physics state as read, made into its record by the writer (``truth_state``)."""
+        self._add(("sample", s, t_ns), flush=False)
+
     def event(self, e: EmulatorEvent, t_ns: int) -> None:
         self._add(("event", e, t_ns), flush=True)  # rare: on disk soon, in order
 
@@ -70,6 +77,15 @@ class _Batches:
         raise NotImplementedError
 
 
+def _write(log: TruthLog, kind: str, rec: Any, t_ns: int) -> None:
+    if kind == "sample":
+        log.state(truth_state(rec), t_ns)
+    elif kind == "state":
+        log.state(rec, t_ns)
+    else:
+        log.event(rec, t_ns)
+
+
 class TruthWriter(_Batches):
     def __init__(self, log: TruthLog) -> None:
         super().__init__()
@@ -87,10 +103,7 @@ class TruthWriter(_Batches):
                 if self.error is not None:
                     break  # keep draining so that no put blocks; the next add raises
                 try:
-                    if kind == "state":
-                        self.log.state(rec, t_ns)
-                    else:
-                        self.log.event(rec, t_ns)
+                    _write(self.log, kind, rec, t_ns)
                 except BaseException as exc:  # surfaced to the emulator on its next add
                     self.error = exc
 
@@ -164,10 +177,7 @@ def _child(path: str) -> int:
             except EOFError:
                 break
             for kind, rec, t_ns in batch:
-                if kind == "state":
-                    log.state(rec, t_ns)
-                else:
-                    log.event(rec, t_ns)
+                _write(log, kind, rec, t_ns)
     except Exception as exc:  # the emulator learns it from the closed pipe and this line
         print(f"{type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
         return 1

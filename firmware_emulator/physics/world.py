@@ -26,6 +26,11 @@ with quiet_fds():  # pybullet prints its build time to stdout on import
 import contextlib
 
 from firmware_emulator.physics.robot import WHEEL_LINKS, robot_urdf
+from firmware_emulator.physics.truth_sample import (
+    TruthSample,
+    contact_totals,
+    truth_state,
+)
 from firmware_emulator.physics.tyre import (
     SlipTyres,
     WheelContact,
@@ -121,6 +126,7 @@ class World:
         # previous one (same queries on the same state, so the same values, read once).
         self._epoch = 0  # state changes so far (steps, forward kinematics; never reset)
         self._cache: dict[str, tuple[int, Any]] = {}
+        self._wheel_links, self._grounds = tuple(self.wheel_joints), tuple(self.ground_ids)
         self._read_joints()
 
     # --- building -------------------------------------------------------------------------
@@ -406,77 +412,46 @@ class World:
         )
 
     def contacts(self) -> list[Contact]:
-        # One query for the whole robot, binned by (wheel link, ground body) in pybullet's
-        # order; summed in the same order and float operations as one query per pair was.
-        points: dict[tuple[int, int], list[Any]] = {}
-        for cp in self._contact_points():
-            if cp[4] == -1:
-                points.setdefault((cp[3], cp[2]), []).append(cp)
-        out = []
-        for j in self.wheel_joints:
-            n = 0.0
-            fx = fy = fz = 0.0
-            for g in self.ground_ids:
-                for cp in points.get((j, g), ()):
-                    n += cp[9]
-                    f1, d1, f2, d2 = cp[10], cp[11], cp[12], cp[13]
-                    fx += f1 * d1[0] + f2 * d2[0]
-                    fy += f1 * d1[1] + f2 * d2[1]
-                    fz += f1 * d1[2] + f2 * d2[2]
-            # numpy's dot, as np.linalg.norm computes it (bit for bit: the truth of before,
-            # tests/hil/test_tyre.py), without norm's Python-level checks
-            f = np.array([fx, fy, fz])
-            out.append(Contact(n, math.sqrt(float(f.dot(f)))))
-        return out
+        return contact_totals(self._contact_points(), self.wheel_joints, self.ground_ids)
 
     def truth(self) -> TruthState:
-        (x, y, z), (roll, pitch, yaw) = self.base_pose()
-        (vx, vy, _), _ = self.client.getBaseVelocity(self.robot)
-        u = vx * math.cos(yaw) + vy * math.sin(yaw)
-        return TruthState(
-            t=self.t,
-            x=x,
-            y=y,
-            z=z,
-            roll=roll,
-            pitch=pitch,
-            yaw=yaw,
-            u=u,
-            wheel_speeds=tuple(self.wheel_speeds),
-            wheel_torques=tuple(
-                0.0 if b else t for t, b in zip(self._wheel_torque, self._brake, strict=True)
-            ),
-            pitch_joints=(self.q[6], self.q[7]),
-            coupling_torque=self.coupling_torque(),
-            roll_joints=(self.q[8], self.q[9]),
-            **self._tyre_truth(),
-        )
+        return truth_state(self.truth_sample())
 
-    def _tyre_truth(self) -> dict:
-        """The contacts of :meth:`contacts` with ground and face apart, wheel-centre
-        velocities, slip, the friction limit in force and the slip power (``tyre.py``)."""
-        t = self.tyres
+    def truth_sample(self) -> TruthSample:
+        """What :meth:`truth` reports, as read from this physics state (``truth_sample.py``:
+        lockstep turns it into the record in the truth writer process)."""
+        c, robot, t = self.client, self.robot, self.tyres
+        pos, orn = c.getBasePositionAndOrientation(robot)
         states = self._wheel_states()
-        split = self._measured_tyres()
+        split = self._measured_tyres()  # measuring sets the slip read below
         mu = t.mu if self.tyre_model == "slip" else self._wheel_mu
-        contacts = (
-            Contact(
-                total.normal_N,
-                total.tangential_N,
-                w.ground_normal,
-                w.ground_tangential,
-                w.face_normal,
-                w.face_tangential,
-            )
-            for total, w in zip(self.contacts(), split, strict=True)
+        return TruthSample(
+            self.t,
+            pos,
+            c.getEulerFromQuaternion(orn),
+            c.getBaseVelocity(robot)[0],
+            self.qd[:6],
+            tuple(self._wheel_torque),
+            tuple(self._brake),
+            self.q[6:10],
+            self.coupling_torque(),
+            self._contact_points(),
+            self._wheel_links,
+            self._grounds,
+            [
+                (
+                    w.ground_normal,
+                    w.ground_tangential,
+                    w.face_normal,
+                    w.face_tangential,
+                    w.slip_power,
+                )
+                for w in split
+            ],
+            [st[6] for st in states],
+            tuple(t.kappa),
+            tuple(mu),
         )
-        return {
-            "contacts": tuple(contacts),
-            "wheel_velocities": tuple(float(v) for st in states for v in st[6]),
-            "slip_ratios": tuple(t.kappa),
-            "mu_available": tuple(float(m) if m is not None else 0.0 for m in mu),
-            "slip_power": tuple(w.slip_power for w in split),
-        }
 
     def close(self) -> None:
         with contextlib.suppress(pybullet.error):
