@@ -123,6 +123,10 @@ class FirmwareNode:
         self._emcy_queue: deque[tuple[int, int]] = deque(maxlen=EMCY_QUEUE)
         self.operational_since: float | None = None
         self._pending: dict[str, Record] = {}
+        self._unstored: dict[str, tuple[PdoLayout, bytes]] = {}  # RPDOs not yet in data_store
+        self._rpdo_indices = {
+            e.index for n, lay in self.layouts.items() if n.startswith("rpdo") for e in lay.entries
+        }
 
     # --- wiring ---------------------------------------------------------------------------
     def attach(self, network: canopen.Network) -> None:
@@ -150,7 +154,9 @@ class FirmwareNode:
                 self.emcy(EMCY_PDO_LENGTH)
                 return
             values = rec.decode(layout, bytes(data))  # any 8 bytes decode: a length check
-            self._store_mapped(layout, bytes(data))
+            # stored for SDO when something reads or writes the objects (_flush_mapped)
+            self._unstored.pop(layout.name, None)
+            self._unstored[layout.name] = (layout, bytes(data))
             with self.lock:
                 if layout.transmission_type <= 240:
                     self._pending[layout.name] = values  # actuated at the next SYNC
@@ -158,6 +164,16 @@ class FirmwareNode:
                     self.on_rpdo(layout.name, values)
 
         return handler
+
+    def _flush_mapped(self) -> None:
+        """Store the RPDOs received since the last SDO access, in the order they came: done
+        on the next read or write of an object (every RPDO, 7 a tick, stored the
+        mapped values, ~5 us each, for SDO reads that rarely come)."""
+        if self._unstored:
+            pending = list(self._unstored.values())
+            self._unstored.clear()
+            for layout, data in pending:
+                self._store_mapped(layout, data)
 
     def _store_mapped(self, layout: PdoLayout, data: bytes) -> None:
         """An RPDO's values, as SDO shows them: the latest of SDO write and RPDO wins."""
@@ -168,6 +184,7 @@ class FirmwareNode:
     def _on_sdo_read(self, index: int, subindex: int, od: Any) -> int | None:
         """Live values by SDO: the device's own (``live_value``), then what the TPDO that
         maps the object would send now; None: canopen's data store or the EDS default."""
+        self._flush_mapped()
         value = self.live_value(index, subindex)
         if value is not None:
             return value
@@ -181,6 +198,7 @@ class FirmwareNode:
         return None
 
     def _on_sdo_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        self._flush_mapped()  # before canopen stores this write: it is the latest
         if 0x1800 <= index <= 0x1803 and f"tpdo{index - 0x17FF}" in self.layouts:
             # TPDO communication parameters, kept decoded: read on every SYNC.
             name = f"tpdo{index - 0x17FF}"
@@ -218,6 +236,8 @@ class FirmwareNode:
         self.network.send_message(layout.cob_id, record.encode(layout, clip=True))
 
     def sdo_value(self, index: int, subindex: int = 0) -> int:
+        if index in self._rpdo_indices:
+            self._flush_mapped()
         var = variable(self.od, index, subindex)
         try:
             raw = self.local.data_store[index][subindex]
