@@ -32,6 +32,9 @@ class RealtimePacer:
         self.n += 1
 
 
+CPU_EVERY = 16  # ticks between reads of the process's CPU clock
+
+
 @dataclass
 class TickSplit:
     """Where the emulator's time goes, summed over the SYNCs it answered (``bench loop``)."""
@@ -42,15 +45,21 @@ class TickSplit:
     logging_s: float = 0.0  # sampling the truth and queueing it for the writer
     link_s: float = 0.0  # handing the tick's TPDOs to the bus (batched link, clients)
     cpu_first: float | None = None  # process CPU s (all threads) at the first tick
-    cpu_last: float = 0.0  # ... and at the end of the latest
+    cpu_last: float = 0.0  # ... and at the end of the latest read (every CPU_EVERY ticks)
+    cpu_ticks: int = 0  # ticks from the first read to the latest
     cpu_children: float = 0.0  # CPU s of the emulator's children (the truth writer process)
+    _first_tick: int = 0
 
     def tick_done(self) -> None:
+        # The process's CPU clock sums every thread's (a system call, 3-14 us measured
+        # here): read on the first tick and every CPU_EVERY after it.
         self.ticks += 1
-        now = time.process_time()
         if self.cpu_first is None:
-            self.cpu_first = now
-        self.cpu_last = now
+            self.cpu_first = self.cpu_last = time.process_time()
+            self._first_tick = self.ticks
+        elif (self.ticks - self._first_tick) % CPU_EVERY == 0:
+            self.cpu_last = time.process_time()
+            self.cpu_ticks = self.ticks - self._first_tick
 
     def per_tick_ms(self) -> dict[str, float]:
         n = max(self.ticks, 1)
@@ -62,7 +71,7 @@ class TickSplit:
             "link_ms": 1e3 * self.link_s / n,
             # CPU of the whole emulator process per tick: with the driver's, what bounds the
             # real-time factor on an idle machine, whatever the load now.
-            "cpu_ms": 1e3 * (self.cpu_last - (self.cpu_first or 0.0)) / max(n - 1, 1),
+            "cpu_ms": 1e3 * (self.cpu_last - (self.cpu_first or 0.0)) / max(self.cpu_ticks, 1),
             # the truth writer process (lockstep), its start-up included: on the other core
             "cpu_writer_ms": 1e3 * self.cpu_children / n,
         }

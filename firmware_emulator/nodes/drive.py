@@ -31,6 +31,7 @@ EMCY_RPDO_TIMEOUT = 0x8250
 EMCY_OVERCURRENT = 0x2310  # CiA 301/402: continuous over-current (device output side)
 ABORT_VALUE_RANGE = 0x06090030  # value range of parameter exceeded (download only)
 STOPPED_SPEED = 0.05  # rad/s: below this the wheel counts as standing
+_CST = DriveMode.CST.value  # read every physics step (an enum's value is a property)
 
 
 class DriveFirmware(FirmwareNode):
@@ -169,7 +170,7 @@ class DriveFirmware(FirmwareNode):
             brake = False
             if state is S.OPERATION_ENABLED:
                 limit = self.max_torque
-                if self.mode == DriveMode.CST.value:
+                if self.mode == _CST:
                     cmd = self.target_torque
                 else:
                     err = self.target_velocity - w
