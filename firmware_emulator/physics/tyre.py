@@ -81,15 +81,19 @@ def slip(
     v_centre: Vec, omega: Vec, axle: Vec, normal: Vec, radius: float, v_eps: float
 ) -> tuple[float, float]:
     """(kappa, lateral) of a wheel: see the module docstring.  Plain floats: this runs six
-    times a physics step, where numpy's per-call cost on 3-vectors would dominate."""
-    t = _cross(axle, normal)
-    nt = math.sqrt(_dot(t, t))
+    times a physics step, where numpy's per-call cost on 3-vectors would dominate; the
+    vector products written out (the float operations of :func:`_cross` and :func:`_dot`)."""
+    ax, ay, az = axle
+    nx, ny, nz = normal
+    tx, ty, tz = ay * nz - az * ny, az * nx - ax * nz, ax * ny - ay * nx  # axle x normal
+    nt = math.sqrt(tx * tx + ty * ty + tz * tz)
     if nt < 1e-9:  # axle along the normal: no rolling direction
         return 0.0, 0.0
-    v_t = _dot(v_centre, t) / nt
-    wr = _dot(omega, axle) * radius
+    vx, vy, vz = v_centre
+    v_t = (vx * tx + vy * ty + vz * tz) / nt
+    wr = (omega[0] * ax + omega[1] * ay + omega[2] * az) * radius
     den = max(abs(v_t), abs(wr), v_eps)
-    return (wr - v_t) / den, _dot(v_centre, axle) / den
+    return (wr - v_t) / den, (vx * ax + vy * ay + vz * az) / den
 
 
 def wheel_contacts(
