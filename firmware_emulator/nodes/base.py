@@ -107,6 +107,7 @@ class FirmwareNode:
         self.local.add_write_callback(self._on_sdo_write)
         self.layouts: dict[str, PdoLayout] = pdo_layouts(spec.device_type, spec.node_id)
         tpdos = [(n, lay) for n, lay in self.layouts.items() if n.startswith("tpdo")]
+        self._tpdos = tuple(tpdos)  # walked on every SYNC
         self.tx_type = {n: lay.transmission_type for n, lay in tpdos}  # 0x180x:2, EDS default
         self.event_timer_ms = {n: lay.event_timer_ms for n, lay in tpdos}  # 0x180x:5
         self.lock = threading.Lock()
@@ -225,9 +226,7 @@ class FirmwareNode:
             for name, values in pending.items():
                 self.on_rpdo(name, values)
         self.sync_count += 1
-        for name, layout in self.layouts.items():
-            if not name.startswith("tpdo"):
-                continue
+        for name, layout in self._tpdos:
             if sync_due(self.tx_type[name], counter, self.sync_count):
                 self.send_tpdo(layout)
 
