@@ -211,12 +211,7 @@ class Loop:
             self.controller.dt = self.T
         self.planner = Planner(
             cfg.path,
-            SpeedProfile(
-                cfg.speed,
-                params.kinematic.accel,
-                params.kinematic.lateral_accel,
-                params.kinematic.stop_distance,
-            ),
+            SpeedProfile.from_params(params, cfg.speed),
             crossing=crossing,
         )
         self.odometry = Fusion(params)

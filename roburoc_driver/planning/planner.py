@@ -1,5 +1,6 @@
-"""The planner: a speed profile along the path (cruise, bounded by lateral acceleration,
-braking ahead of curves and the end, ramping up from standstill) and the ultrasonic
+"""The planner: a speed profile along the path (cruise, bounded by lateral acceleration and
+yaw rate, braking ahead of curves and the end, ramping up from standstill and out of
+curves) and the ultrasonic
 rangers, which slow the robot and stop it before an obstacle; its output is the
 reference the controllers follow."""
 
@@ -7,12 +8,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from roburoc_driver.planning.crossing import CrossingPlanner
 from roburoc_driver.planning.paths import Path
 from roburoc_driver.vocabulary import Estimate, Reference
+
+if TYPE_CHECKING:
+    from roburoc_driver.model.params import Params
 
 
 @dataclass(frozen=True)
@@ -22,12 +27,27 @@ class SpeedProfile:
     lateral_accel: float = 1.0  # m/s^2
     stop_distance: float = 0.6  # m, from the ultrasonic ranger to an obstacle, standing
     creep: float = 0.05  # m/s, the last centimetres to the goal
+    yaw_rate_max: float = math.inf  # rad/s: |curvature| x speed never above it
+
+    @classmethod
+    def from_params(cls, params: Params, cruise: float) -> SpeedProfile:
+        """The profile every controller's reference follows ([kinematic] bounds)."""
+        k = params.kinematic
+        return cls(cruise, k.accel, k.lateral_accel, k.stop_distance, yaw_rate_max=k.yaw_rate_max)
 
     def table(self, path: Path) -> np.ndarray:
-        """Largest speed at each path point: cruise, lateral acceleration, then a backward
-        pass so that every curve and the end are reached braking at ``accel``."""
-        kappa = np.abs(path.curvature)
-        v = np.minimum(self.cruise, np.sqrt(self.lateral_accel / np.maximum(kappa, 1e-9)))
+        """Largest speed at each path point: cruise, lateral acceleration and yaw rate
+        (v <= sqrt(lateral_accel / |kappa|), v <= yaw_rate_max / |kappa|), then a backward
+        pass so that every curve and the end are reached braking at ``accel``.  The forward
+        pass (speeding up at ``accel`` from standstill and out of a curve) is the ramp in
+        time of :meth:`Planner.reference`; a second one along the path here would change
+        the profile after curves where no bound binds (lane-change at 3 m/s: 0.12 m/s)."""
+        kappa = np.maximum(np.abs(path.curvature), 1e-9)
+        v = np.minimum(self.cruise, np.sqrt(self.lateral_accel / kappa))
+        # The reference interpolates the speed between points but takes the curvature of the
+        # segment's start (Path.point): bound each point by its neighbours' curvature too.
+        near = np.maximum(kappa, np.maximum(np.roll(kappa, 1), np.roll(kappa, -1)))
+        v = np.minimum(v, self.yaw_rate_max / near)
         v[-1] = 0.0
         ds = np.diff(path.s)
         for i in range(len(v) - 2, -1, -1):
