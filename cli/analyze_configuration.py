@@ -105,30 +105,59 @@ def _table(rows: list[dict], base: FsPath) -> None:
             f"{r['course']:<12} {r['configuration']:<5} {r['energy_per_m_j']:>7.1f} "
             f"{r['peak_wheel_torque_nm']:>8.1f} {r['lateral_error_rms_m']:>9.3f} {r['completed']}"
         )
+        for name, part in (r.get("parts") or {}).items():
+            click.echo(
+                f"{'':<12} {'':<5} {part['energy_per_m_j']:>7.1f} {'':>8} "
+                f"{part['lateral_error_rms_m']:>9.3f} part {name} ({part['distance_m']:.1f} m)"
+            )
     click.echo(f"runs and configuration.png in {base}")
 
 
 def _plot(rows: list[dict], names: list[str], confs: list[str], out: FsPath) -> None:
+    """Energy and lateral RMS per course and configuration; with a course split in parts
+    (the mixed course), a third panel: its energy per part, where the goal "auto better
+    than both fixed modes" is won or lost."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    split = next((r for r in rows if r.get("parts")), None)
+    fig, axes = plt.subplots(1, 3 if split else 2, figsize=(15 if split else 11, 4))
     x = np.arange(len(names))
     width = 0.8 / max(len(confs), 1)
     for k, conf in enumerate(confs):
         by = {r["course"]: r for r in rows if r["configuration"] == conf}
-        for ax, key in zip(axes, ("energy_per_m_j", "lateral_error_rms_m"), strict=True):
+        for ax, key in zip(axes, ("energy_per_m_j", "lateral_error_rms_m"), strict=False):
             vals = [by[c][key] if c in by else np.nan for c in names]
             ax.bar(x + (k - (len(confs) - 1) / 2) * width, vals, width, label=conf)
-    for ax, label in zip(axes, ("wheel energy per metre (J/m)", "lateral RMS (m)"), strict=True):
+    for ax, label in zip(axes, ("wheel energy per metre (J/m)", "lateral RMS (m)"), strict=False):
         ax.set_xticks(x, names, rotation=20, fontsize=8)
         ax.set_ylabel(label)
     axes[0].set_yscale("log")  # tight turns cost 10-100x a straight metre
     axes[0].legend(fontsize=8)
+    if split:
+        _plot_parts(axes[2], rows, split["course"], confs)
     fig.suptitle("six vs four wheels vs auto (ground truth, lockstep)", fontsize=10)
     fig.tight_layout()
     fig.savefig(out, dpi=120)
     plt.close(fig)
+
+
+def _plot_parts(ax, rows: list[dict], course: str, confs: list[str]) -> None:  # noqa: ANN001
+    import numpy as np
+
+    by = {r["configuration"]: r for r in rows if r["course"] == course and r.get("parts")}
+    parts = list(next(iter(by.values()))["parts"])
+    x = np.arange(len(parts) + 1)
+    width = 0.8 / max(len(confs), 1)
+    for k, conf in enumerate(confs):
+        r = by.get(conf)
+        vals = [r["parts"][p]["energy_per_m_j"] for p in parts] if r else [np.nan] * len(parts)
+        vals.append(r["energy_per_m_j"] if r else np.nan)
+        ax.bar(x + (k - (len(confs) - 1) / 2) * width, vals, width, label=conf)
+    ax.set_xticks(x, [*parts, "whole"], fontsize=8)
+    ax.set_yscale("log")
+    ax.set_ylabel("wheel energy per metre (J/m)")
+    ax.set_title(f"{course}: by part (goal: auto below both fixed modes)", fontsize=9)
