@@ -148,16 +148,24 @@ def _plot(rows: list[dict], names: list[str], confs: list[str], out: FsPath) -> 
 def _plot_parts(ax, rows: list[dict], course: str, confs: list[str]) -> None:  # noqa: ANN001
     import numpy as np
 
+    from roburoc_driver.experiments.configuration import COURSES
+
     by = {r["configuration"]: r for r in rows if r["course"] == course and r.get("parts")}
-    parts = list(next(iter(by.values()))["parts"])
+    parts = [name for c in COURSES if c.name == course for name, _ in c.parts]
     x = np.arange(len(parts) + 1)
     width = 0.8 / max(len(confs), 1)
     for k, conf in enumerate(confs):
         r = by.get(conf)
-        vals = [r["parts"][p]["energy_per_m_j"] for p in parts] if r else [np.nan] * len(parts)
-        vals.append(r["energy_per_m_j"] if r else np.nan)
-        ax.bar(x + (k - (len(confs) - 1) / 2) * width, vals, width, label=conf)
+        if r is None:
+            continue
+        vals = [r["parts"][p]["energy_per_m_j"] for p in parts] + [r["energy_per_m_j"]]
+        lats = [r["parts"][p]["lateral_error_rms_m"] for p in parts] + [r["lateral_error_rms_m"]]
+        bars = ax.bar(x + (k - (len(confs) - 1) / 2) * width, vals, width, label=conf)
+        ax.bar_label(bars, labels=[f"{v:.3f}" for v in lats], fontsize=6)  # lateral RMS, m
     ax.set_xticks(x, [*parts, "whole"], fontsize=8)
     ax.set_yscale("log")
     ax.set_ylabel("wheel energy per metre (J/m)")
-    ax.set_title(f"{course}: by part (goal: auto below both fixed modes)", fontsize=9)
+    ax.set_title(
+        f"{course} by part, lateral RMS (m) on the bars; goal: auto below both fixed modes",
+        fontsize=8,
+    )
