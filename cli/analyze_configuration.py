@@ -105,12 +105,20 @@ def _table(rows: list[dict], base: FsPath) -> None:
             f"{r['course']:<12} {r['configuration']:<5} {r['energy_per_m_j']:>7.1f} "
             f"{r['peak_wheel_torque_nm']:>8.1f} {r['lateral_error_rms_m']:>9.3f} {r['completed']}"
         )
-        for name, part in (r.get("parts") or {}).items():
+        parts = r.get("parts") or {}
+        for name, part in sorted(parts.items(), key=lambda kv: _part_order(r["course"], kv[0])):
             click.echo(
                 f"{'':<12} {'':<5} {part['energy_per_m_j']:>7.1f} {'':>8} "
                 f"{part['lateral_error_rms_m']:>9.3f} part {name} ({part['distance_m']:.1f} m)"
             )
     click.echo(f"runs and configuration.png in {base}")
+
+
+def _part_order(course: str, part: str) -> int:
+    from roburoc_driver.experiments.configuration import COURSES
+
+    names = [name for c in COURSES if c.name == course for name, _ in c.parts]
+    return names.index(part) if part in names else len(names)
 
 
 def _plot(rows: list[dict], names: list[str], confs: list[str], out: FsPath) -> None:
