@@ -75,3 +75,29 @@ def test_mixed_course_parts_split_energy_and_error_where_the_figure_eight_starts
     whole = energy_metrics(truth)["energy_j"]
     parts_j = sum(p["energy_per_m_j"] * p["distance_m"] for p in parts.values())
     assert parts_j == pytest.approx(whole, rel=0.01)
+
+
+def test_the_png_shows_the_mixed_course_by_part(tmp_path):
+    from cli.analyze_configuration import _plot
+
+    def row(course, conf, e, parts=None):
+        return {
+            "course": course,
+            "configuration": conf,
+            "energy_per_m_j": e,
+            "lateral_error_rms_m": 0.1,
+            "parts": parts or {},
+        }
+
+    part = {"energy_per_m_j": 150.0, "lateral_error_rms_m": 0.004, "distance_m": 13.0}
+    rows = [row("sine-patch", c, 180.0) for c in ("six", "four")] + [
+        row("mixed", c, 3000.0, {"sine-line": part, "figure8": {**part, "distance_m": 16.0}})
+        for c in ("six", "four")
+    ]
+    import matplotlib.image
+
+    _plot(rows, ["sine-patch", "mixed"], ["six", "four"], tmp_path / "p.png")
+    wide = matplotlib.image.imread(tmp_path / "p.png").shape[1]
+    _plot(rows[:2], ["sine-patch"], ["six", "four"], tmp_path / "q.png")
+    narrow = matplotlib.image.imread(tmp_path / "q.png").shape[1]
+    assert wide > 1.2 * narrow  # a third panel: the parts
