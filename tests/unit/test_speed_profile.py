@@ -41,10 +41,10 @@ def test_figure8_lobes_within_the_yaw_rate_bound_braking_before_them():
     planner = Planner(parse_path("figure8:radius=1.5"), _profile(1.0))
     speeds, kappas = _ride(planner, 40.0)
     assert len(speeds) > 500  # the ride went round the figure-eight, not stuck
-    assert kappas.max() > 3.0  # the lobe tips (radius ~0.31 m) were reached
+    assert kappas.max() > 3.0  # the tightest bends (radius ~0.31 m) were reached
     yaw = speeds * kappas
     assert yaw.max() <= k.yaw_rate_max * 1.03
-    # Without the bound the same path asks about twice the yaw rate at the lobe tips.
+    # Without the bound the same path asks about twice the yaw rate in those bends.
     unbounded = SpeedProfile(1.0, k.accel, k.lateral_accel, k.stop_distance)
     u_speeds, u_kappas = _ride(Planner(parse_path("figure8:radius=1.5"), unbounded), 40.0)
     assert (u_speeds * u_kappas).max() > 1.5 * k.yaw_rate_max
@@ -59,10 +59,10 @@ def test_figure8_lobes_within_the_yaw_rate_bound_braking_before_them():
     nodes = planner.path.s[:-2]
     vn = np.array([planner.speed_at(x) for x in nodes])
     assert (np.diff(vn**2) / np.diff(nodes)).min() >= -2 * k.accel * 1.02
-    # ... and it does brake: the speed falls well below cruise before the first lobe tip.
-    first_tip = nodes[np.argmax(np.abs(planner.path.curvature[:-2]) > 3.0)]
+    # ... and it does brake: the speed falls well below cruise before the first tight bend.
+    first_bend = nodes[np.argmax(np.abs(planner.path.curvature[:-2]) > 3.0)]
     assert vn[nodes < 0.5].min() > 0.99  # cruise at the start, a straight crossing
-    assert vn[(nodes > first_tip - 0.3) & (nodes < first_tip - 0.2)].max() < 0.8
+    assert vn[(nodes > first_bend - 0.3) & (nodes < first_bend - 0.2)].max() < 0.8
 
 
 def test_straight_line_keeps_its_cruise_speed():
