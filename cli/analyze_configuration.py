@@ -18,8 +18,8 @@ KEYS = ("energy_per_m_j", "peak_wheel_torque_nm", "lateral_error_rms_m")
     "--courses",
     default="all",
     show_default=True,
-    help="Comma-separated course names (circle1-0.5, circle1-1.0, figure8-1.5, sine-patch, "
-    "mixed) or all.",
+    help="Comma-separated course names (circle1-0.5, circle1-1.0, figure8-1.5: two loops of "
+    "radius 1.5, sine-patch, mixed) or all.",
 )
 @click.option(
     "--configurations", default="six,four,auto", show_default=True, help="Comma-separated."

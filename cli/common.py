@@ -133,8 +133,10 @@ def _run_options(fn: Callable[..., Any], scene: str, path: str) -> Callable[...,
             default=path,
             show_default=True,
             metavar="SPEC",
-            help="line:length=L, circle:radius=R, sine:amplitude=A,wavelength=L,length=D "
-            "or a CSV file of x,y metres.",
+            help="line:length=L, circle:radius=R, sine:amplitude=A,wavelength=L,length=D, "
+            "figure8:radius=R (two loops of radius R), lemniscate:radius=R (tightest bend "
+            "0.21 R), mixed:length=L,radius=R (a line, then figure8), "
+            "lane-change:offset=W,length=L,transition=T or a CSV file of x,y metres.",
         ),
         click.option(
             "--controller",

@@ -1,5 +1,8 @@
 """Paths: ``line:length=L``, ``circle:radius=R``, ``sine:amplitude=A,wavelength=L,length=D``,
-``figure8:radius=R``, ``mixed:length=L,radius=R`` (a line of L, then that figure-eight),
+``figure8:radius=R`` (two circles of radius R tangent at the origin, the first driven
+counter-clockwise, the second clockwise: one lap, 4 pi R), ``lemniscate:radius=R`` (the
+lemniscate of Gerono of half-width R: a harsher figure-eight whose tightest bends have a
+radius of 0.21 R), ``mixed:length=L,radius=R`` (a line of L, then the figure-eight),
 ``lane-change:offset=W,length=L,transition=T`` or a CSV file of
 ``x,y`` waypoints.  Waypoints are smoothed by a cubic spline (continuous curvature); every
 path is resampled to a fine polyline with arc length, heading and curvature, and a pose is
@@ -23,6 +26,7 @@ PATH_KINDS = {
     "circle": {"radius": 3.0},
     "sine": {"amplitude": 1.0, "wavelength": 10.0, "length": 12.0},
     "figure8": {"radius": 4.0},
+    "lemniscate": {"radius": 4.0},
     "lane-change": {"offset": 3.5, "length": 20.0, "transition": 8.0},
     "mixed": {"length": 13.0, "radius": 1.5},
 }
@@ -131,11 +135,11 @@ def parse_path(spec: str) -> Path:
                 raise ConfigError(f"bad path {spec!r}: |radius| must be in [0.5, 500] m")
             a = np.linspace(0.0, 2 * math.pi, max(int(abs(r) * 2 * math.pi / STEP), 64))
             return _from_xy(spec, np.column_stack([r * np.sin(a), r * (1 - np.cos(a))]))
-        if kind in ("figure8", "mixed"):
+        if kind in ("figure8", "lemniscate", "mixed"):
             r = v["radius"]
             if not 1.0 <= r <= 500:
                 raise ConfigError(f"bad path {spec!r}: radius must be in [1, 500] m")
-            pts = _figure8(r)
+            pts = _lemniscate(r) if kind == "lemniscate" else _figure8(r)
             if kind == "mixed":  # issue 13's mixed course: a straight, then the figure-eight
                 if not 0.1 <= v["length"] <= 1000:
                     raise ConfigError(f"bad path {spec!r}: length must be in [0.1, 1000] m")
@@ -171,12 +175,24 @@ def parse_path(spec: str) -> Path:
     p = FsPath(spec)
     if p.suffix.lower() == ".csv" or p.is_file():
         return _from_csv(p)
-    raise ConfigError(f"bad path {spec!r}: expected line:, circle:, sine: or a CSV file of x,y")
+    kinds = ", ".join(f"{k}:" for k in PATH_KINDS)
+    raise ConfigError(f"bad path {spec!r}: expected {kinds} or a CSV file of x,y")
 
 
 def _figure8(r: float) -> np.ndarray:
+    """Two circles of radius ``r`` tangent at the origin (the crossing), leaving it along
+    +x: the left one counter-clockwise (curvature +1/r), then the right one clockwise
+    (-1/r), back at the origin heading +x."""
+    a = np.linspace(0.0, 2 * math.pi, max(int(2 * math.pi * r / STEP), 64))
+    left = np.column_stack([r * np.sin(a), r * (1 - np.cos(a))])
+    right = np.column_stack([r * np.sin(a), -r * (1 - np.cos(a))])
+    return np.vstack([left, right[1:]])
+
+
+def _lemniscate(r: float) -> np.ndarray:
     """Lemniscate of Gerono of half-width ``r``, rotated so that it leaves the origin
-    along +x."""
+    along +x.  Curvature 1/r at its far ends; its largest, about 4.8/r (a radius of
+    0.21 r), on either side of each far end."""
     t = np.linspace(0.0, 2 * math.pi, max(int(8 * r / STEP), 200))
     x, y = r * np.sin(t), r * np.sin(t) * np.cos(t)
     c = math.cos(-math.pi / 4)

@@ -1,4 +1,4 @@
-"""The speed profile's yaw-rate bound (issue 13): on a figure-eight's tight lobes the
+"""The speed profile's yaw-rate bound (issue 13): on the lemniscate's tight bends the
 planned yaw rate (reference speed x path curvature) stays within ``kinematic.yaw_rate_max``
 and the robot brakes before a lobe, not in it; a straight line keeps its speed; the loop's
 planner carries the bound whichever controller drives."""
@@ -36,17 +36,17 @@ def _profile(cruise: float) -> SpeedProfile:
     return SpeedProfile.from_params(load_params(), cruise)
 
 
-def test_figure8_lobes_within_the_yaw_rate_bound_braking_before_them():
+def test_lemniscate_bends_within_the_yaw_rate_bound_braking_before_them():
     k = load_params().kinematic
-    planner = Planner(parse_path("figure8:radius=1.5"), _profile(1.0))
+    planner = Planner(parse_path("lemniscate:radius=1.5"), _profile(1.0))
     speeds, kappas = _ride(planner, 40.0)
-    assert len(speeds) > 500  # the ride went round the figure-eight, not stuck
+    assert len(speeds) > 500  # the ride went round the lemniscate, not stuck
     assert kappas.max() > 3.0  # the tightest bends (radius ~0.31 m) were reached
     yaw = speeds * kappas
     assert yaw.max() <= k.yaw_rate_max * 1.03
     # Without the bound the same path asks about twice the yaw rate in those bends.
     unbounded = SpeedProfile(1.0, k.accel, k.lateral_accel, k.stop_distance)
-    u_speeds, u_kappas = _ride(Planner(parse_path("figure8:radius=1.5"), unbounded), 40.0)
+    u_speeds, u_kappas = _ride(Planner(parse_path("lemniscate:radius=1.5"), unbounded), 40.0)
     assert (u_speeds * u_kappas).max() > 1.5 * k.yaw_rate_max
     # Anywhere along the path (between its points too), not only where the ride sampled.
     s = np.linspace(0.0, planner.path.length - 0.05, 4000)
@@ -74,7 +74,7 @@ def test_straight_line_keeps_its_cruise_speed():
 @pytest.mark.parametrize("controller", ["kinematic", "sliding-mode"])
 def test_the_loop_plans_with_the_bound_whichever_controller(controller):
     params = load_params()
-    cfg = RunConfig(parse_path("figure8:radius=1.5"), controller, speed=1.0, clock="lockstep")
+    cfg = RunConfig(parse_path("lemniscate:radius=1.5"), controller, speed=1.0, clock="lockstep")
     master = SimpleNamespace(emcy_callbacks=[], network=SimpleNamespace(bus=object()))
     loop = Loop(params, master, None, cfg, None, lambda m: None)  # type: ignore[arg-type]
     speeds, kappas = _ride(loop.planner, 40.0)
