@@ -34,11 +34,8 @@ step and acts on the next: one step (2 ms) of lag.
 from __future__ import annotations
 
 import math
-import threading
 from collections.abc import Callable, Sequence
-from typing import Any, NamedTuple
-
-import numpy as np
+from typing import NamedTuple
 
 from roburoc_driver.model.params import Physics, Tyre
 
@@ -70,29 +67,6 @@ def tyre_dynamics(client, body: int, link: int, ph: Physics) -> None:
 
 
 Vec = Sequence[float]
-
-_kernel: Any = None  # tyre_kernel.tyre_step once loaded
-_kernel_started = threading.Lock()
-
-
-def _load_kernel() -> None:
-    global _kernel
-    from firmware_emulator.physics import tyre_kernel
-
-    tyre_kernel.warm()
-    _kernel = tyre_kernel
-
-
-def load_kernel_in_background() -> None:
-    """Import and warm the compiled tyre kernel on a daemon thread, once a process
-    (``tyre_kernel.py``: the same floats as the Python here, which runs until it is ready)."""
-    if _kernel_started.acquire(blocking=False):
-        threading.Thread(target=_load_kernel, name="tyre-kernel", daemon=True).start()
-
-
-def kernel() -> Any:
-    """The ``tyre_kernel`` module when loaded, else None."""
-    return _kernel
 
 
 def _cross(a: Vec, b: Vec) -> tuple[float, float, float]:
@@ -190,8 +164,6 @@ class SlipTyres:
         self.lateral = [0.0] * n
         self.mu = [math.nan] * n  # the limit in force, mu_avail
         self.x = [0.0] * n  # wheel-centre x, for friction patches
-        self._links_f = np.array(self.links, dtype=np.float64)  # the kernel's arrays
-        self._grounds_f = np.array(self.ground_ids, dtype=np.float64)
 
     def measure(
         self, contacts: list[WheelContact] | None = None, states=None
@@ -210,24 +182,6 @@ class SlipTyres:
                 st[6], st[7], axle, wc.normal_dir, self.radius, self.tyre.slip_velocity_eps
             )
             self.kappa[i], self.lateral[i], self.x[i] = k, lat, st[0][0]
-        return contacts
-
-    def measure_compiled(self, kernel: Any, points, states) -> list[WheelContact]:
-        """:meth:`measure` with :func:`wheel_contacts` through the compiled kernel (the same
-        floats)."""
-        out = kernel.tyre_step(
-            kernel.flat_points(points),
-            kernel.flat_states(states),
-            self._links_f,
-            self._grounds_f,
-            FACE_NZ,
-            self.radius,
-            self.tyre.slip_velocity_eps,
-        ).tolist()
-        contacts = []
-        for i, (gn, gt, fn, ft, nx, ny, nz, power, k, lat, x) in enumerate(out):
-            contacts.append(WheelContact(gn, gt, fn, ft, (nx, ny, nz), power))
-            self.kappa[i], self.lateral[i], self.x[i] = k, lat, x
         return contacts
 
     def update(self, mu_at: Callable[[float], float], measured: bool = False) -> None:

@@ -34,8 +34,6 @@ from firmware_emulator.physics.truth_sample import (
 from firmware_emulator.physics.tyre import (
     SlipTyres,
     WheelContact,
-    kernel,
-    load_kernel_in_background,
     tyre_dynamics,
     wheel_contacts,
 )
@@ -115,8 +113,6 @@ class World:
         for j in self.wheel_joints:
             tyre_dynamics(c, self.robot, j, params.physics)
         self.tyre_model = scene.tyre or params.tyre.model
-        if self.tyre_model == "slip":
-            load_kernel_in_background()
         self.tyres = SlipTyres(
             c,
             self.robot,
@@ -311,9 +307,6 @@ class World:
         def measure() -> list[WheelContact]:
             c, states = self.client, self._wheel_states()
             points = self._contact_points()
-            compiled = kernel()
-            if compiled is not None:
-                return self.tyres.measure_compiled(compiled, points, states)
             split = wheel_contacts(
                 c, self.robot, self.wheel_joints, self.ground_ids, states, points
             )
