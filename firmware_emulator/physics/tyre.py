@@ -77,17 +77,6 @@ def _dot(a: Vec, b: Vec) -> float:
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-def axle(q: Vec) -> tuple[float, float, float]:
-    """The y column of quaternion ``q``'s (x, y, z, w) rotation matrix, a wheel link's axle:
-    the float operations of Bullet's ``btMatrix3x3::setRotation``, so the same floats as
-    ``getMatrixFromQuaternion``'s ``(m[1], m[4], m[7])`` (``tests/unit/test_tyre.py``)
-    without that call and its 9-tuple, six times a physics step."""
-    x, y, z, w = q
-    s = 2.0 / (x * x + y * y + z * z + w * w)
-    xs, ys, zs = x * s, y * s, z * s
-    return x * ys - w * zs, 1.0 - (x * xs + z * zs), y * zs + w * xs
-
-
 def slip(
     v_centre: Vec, omega: Vec, axle: Vec, normal: Vec, radius: float, v_eps: float
 ) -> tuple[float, float]:
@@ -186,9 +175,12 @@ class SlipTyres:
             states = c.getLinkStates(self.robot, self.links, computeLinkVelocity=1)
         if contacts is None:
             contacts = wheel_contacts(c, self.robot, self.links, self.ground_ids, states)
-        radius, v_eps = self.radius, self.tyre.slip_velocity_eps
         for i, (st, wc) in enumerate(zip(states, contacts, strict=True)):
-            k, lat = slip(st[6], st[7], axle(st[5]), wc.normal_dir, radius, v_eps)
+            m = c.getMatrixFromQuaternion(st[5])  # row-major 3x3
+            axle = (m[1], m[4], m[7])  # the wheel link's y column: its axle
+            k, lat = slip(
+                st[6], st[7], axle, wc.normal_dir, self.radius, self.tyre.slip_velocity_eps
+            )
             self.kappa[i], self.lateral[i], self.x[i] = k, lat, st[0][0]
         return contacts
 

@@ -118,19 +118,3 @@ def test_the_limiting_event_names_what_ended_the_attempt():
     assert limiting_event(tr(stuck), False, 2.65, late) == "stall"  # the stall came first
     assert limiting_event(tr(moving), False, 2.65, late) == "safe-stop"
     assert limiting_event(tr(moving), True, 2.65) is None
-
-
-def test_the_axle_is_the_y_column_of_bullets_rotation_matrix():
-    import pybullet
-
-    from firmware_emulator.physics.tyre import axle
-
-    client = pybullet.connect(pybullet.DIRECT)
-    try:
-        rng = np.random.default_rng(3)
-        for q in rng.normal(size=(2000, 4)):
-            q = q / np.linalg.norm(q) * rng.uniform(0.9, 1.1)  # near unit, as states are
-            m = pybullet.getMatrixFromQuaternion(q.tolist(), physicsClientId=client)
-            np.testing.assert_allclose(axle(q.tolist()), (m[1], m[4], m[7]), rtol=0, atol=1e-15)
-    finally:
-        pybullet.disconnect(client)
