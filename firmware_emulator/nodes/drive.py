@@ -177,7 +177,10 @@ class DriveFirmware(FirmwareNode):
                     cmd = d.velocity_kp * err + d.velocity_ki * self.integral
                     if abs(cmd) < limit:  # anti-windup: integrate only while unsaturated
                         self.integral += err * dt
-                cmd = max(-limit, min(limit, cmd))
+                # max(-limit, min(limit, cmd)) written out (the same value, ties and signed
+                # zeros included): two builtin calls fewer, six drives every physics step
+                cmd = cmd if cmd < limit else limit
+                cmd = cmd if cmd > -limit else -limit
             elif state in (S.QUICK_STOP_ACTIVE, S.FAULT_REACTION_ACTIVE):
                 if abs(w) < STOPPED_SPEED:
                     self.state = S.SWITCH_ON_DISABLED if state is S.QUICK_STOP_ACTIVE else S.FAULT
@@ -190,5 +193,6 @@ class DriveFirmware(FirmwareNode):
         if brake:
             self.torque = 0.0
         else:
-            self.torque += (cmd - self.torque) * min(1.0, dt / d.torque_time_constant)
+            gain = dt / d.torque_time_constant
+            self.torque += (cmd - self.torque) * (gain if gain < 1.0 else 1.0)  # min(1, gain)
         world.actuate_wheel(self.wheel, WheelActuation(self.torque, brake))
