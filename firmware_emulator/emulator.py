@@ -52,6 +52,7 @@ from roburoc_driver.model.terrain import Scene
 from roburoc_driver.protocol.clock import Clock
 from roburoc_driver.protocol.nmt import COB_HEARTBEAT, COB_SYNC, NODE_ID_MASK
 from roburoc_driver.protocol.nodes import NODES, resolve_node
+from roburoc_driver.realtime import tick_trace
 from roburoc_driver.spec import parse_spec
 
 log = logging.getLogger(__name__)
@@ -156,6 +157,8 @@ class Emulator:
         self._tick_lock = threading.Lock()
         self.sync_count = 0
         self.error: BaseException | None = None
+        # ROBUROC_TICK_TRACE: SYNC received -> answered, and each physics step, stamped
+        self.trace = tick_trace("emulator") if self.clock is Clock.REALTIME else None
 
     # --- setup ----------------------------------------------------------------------------
     def _open_bus(self) -> can.BusABC:
@@ -259,9 +262,14 @@ class Emulator:
         if self.clock is Clock.LOCKSTEP:
             self._lockstep_tick(counter)
         else:
+            trace = self.trace
+            if trace is not None:
+                trace.mark("sync_rx")
             with self._batch():
                 for node in self.nodes:
                     node.on_sync(counter)
+            if trace is not None:
+                trace.mark("answered")
 
     def _batch(self) -> contextlib.AbstractContextManager[None]:
         """One tick's TPDOs leave as one message on the batched link, marked as the answer to
@@ -344,9 +352,14 @@ class Emulator:
         if self.clock is not Clock.REALTIME:
             return  # lockstep: the SYNC's receiver runs the tick (_lockstep_tick)
         pacer = RealtimePacer(self.world.dt)
+        trace = self.trace
         while not self._stop.is_set():
             pacer.wait()
+            if trace is not None:
+                trace.mark("step_start")
             self._step()
+            if trace is not None:
+                trace.mark("step_end")
 
     def _event(self, kind: str, text: str) -> None:
         log.info("%s: %s", kind, text)
@@ -378,6 +391,8 @@ class Emulator:
             log.warning("a lockstep tick did not end within %g s; stopping", STOP_TICK_WAIT_S)
         for t in self._threads:
             t.join(timeout=2.0)
+        if self.trace is not None:
+            self.trace.dump()
         if getattr(self, "network", None) is not None and self.network.faults:
             self.network.faults.stop()
         if getattr(self, "network", None) is not None and self.network.notifier:

@@ -48,7 +48,7 @@ from roburoc_driver.protocol.cia402 import State402
 from roburoc_driver.protocol.clock import CLOCKS, Clock
 from roburoc_driver.protocol.nodes import DRIVE_IDS
 from roburoc_driver.protocol.schedule import SyncSchedule, sync_counter
-from roburoc_driver.realtime import Realtime, enter_realtime
+from roburoc_driver.realtime import Realtime, enter_realtime, tick_trace
 from roburoc_driver.vocabulary import Controller, DriveMode, Estimate
 
 
@@ -264,6 +264,8 @@ class Loop:
         self.defer_log = Clock(cfg.clock) is Clock.LOCKSTEP
         self._pending_log: tuple[Tick, Output, dict, dict] | None = None
         self.rt = Realtime()  # run_driver sets what the OS granted
+        # ROBUROC_TICK_TRACE: each tick's phases stamped (realtime; realtime.TickTrace)
+        self.trace = tick_trace("driver") if Clock(cfg.clock) is Clock.REALTIME else None
         self.drive_mode = self.controller.mode  # what the drives were booted in
 
     def _send_command(self, snap: Snapshot, out: Output) -> None:
@@ -282,6 +284,7 @@ class Loop:
             self.master.heartbeat()
             self.master.send_sync(counter)
         self._syncs += 1
+        self._mark("sync")
         self._write_log()  # lockstep: the previous tick's, while the emulator answers
         expected = set(self.schedule.expected(counter))
         t_wait = time.monotonic()
@@ -289,6 +292,7 @@ class Loop:
         answers = self._syncs if self.answered else None
         missing = self.devices.wait_for(expected, timeout, answers) if expected else set()
         wait_ms = (time.monotonic() - t_wait) * 1e3
+        self._mark("tpdo")
         if missing and k > 2:
             self.result.missing_tpdo_ticks += 1
         snap = self.devices.snapshot()
@@ -306,6 +310,10 @@ class Loop:
             tuple(emcy),
         )
         return tick, missing, wait_ms
+
+    def _mark(self, series: str, t: float | None = None) -> None:
+        if self.trace is not None:
+            self.trace.mark(series, t)
 
     def _write_log(self) -> None:
         """Write the tick's log records, if not yet written."""
@@ -341,6 +349,38 @@ class Loop:
         text = f"drives in {self.drive_mode.name} mode (0x6060 by SDO, {ms:.1f} ms)"
         self._report((Event(t, "handover", text, None, text),))
 
+    def _account(
+        self,
+        k: int,
+        tick: Tick,
+        out: Output,
+        phase: Phase,
+        slot: Slot,
+        end: float,
+        wait_ms: float,
+        overrun: bool,
+        missing: set[int],
+    ) -> None:
+        """The tick's lateness and work time kept, and its log records written (realtime) or
+        left pending (lockstep: written while the emulator answers the next SYNC)."""
+        work_ms = (end - slot.start) * 1e3
+        if phase is not Phase.ENABLE:
+            self.result.lateness_ms.append(slot.lateness_ms)
+            self.result.work_ms.append(work_ms)
+        if self.log:
+            timing = {
+                "tick": k,
+                "t": tick.t,
+                "lateness_ms": slot.lateness_ms,
+                "work_ms": work_ms,
+                "wait_ms": wait_ms,
+                "overrun": overrun,
+                "missing": sorted(missing),
+            }
+            self._pending_log = (tick, out, timing, filter_json(tick.t, self.odometry))
+            if not self.defer_log:
+                self._write_log()
+
     def run(self) -> RunResult:
         r, pacer = self.result, self.pacer
         state = CycleState()
@@ -352,51 +392,44 @@ class Loop:
         while True:
             slot = pacer.wait(n)
             n = slot.n
+            self._mark("deadline", slot.deadline)
+            self._mark("start", slot.start)
             tick, missing, wait_ms = self._read(k, slot, last_n)
             last_n = n
             t_cycle = time.perf_counter()
             state, out = self.cycle.step(state, tick)
             self._report(out.events)
             if out.finished:
+                self._mark("end")
                 break
             if self.controller.mode is not self.drive_mode and state.phase is Phase.RUN:
                 self._switch_mode(tick.t)  # a handover between velocity and torque mode
             t_send = time.perf_counter()
+            self._mark("cycle")
             self._send_command(tick.snap, out)
             t_log = time.perf_counter()
+            self._mark("sent")
             split = r.split_s
             split["wait"] += wait_ms / 1e3
             split["driver"] += t_send - t_cycle
             split["send"] += t_log - t_send
             end = time.monotonic()
-            work_ms = (end - slot.start) * 1e3
             overrun = pacer.overran(end, slot)
             r.overruns += int(overrun)
-            if state.phase is not Phase.ENABLE:
-                r.lateness_ms.append(slot.lateness_ms)
-                r.work_ms.append(work_ms)
-            if self.log:
-                timing = {
-                    "tick": k,
-                    "t": tick.t,
-                    "lateness_ms": slot.lateness_ms,
-                    "work_ms": work_ms,
-                    "wait_ms": wait_ms,
-                    "overrun": overrun,
-                    "missing": sorted(missing),
-                }
-                self._pending_log = (tick, out, timing, filter_json(tick.t, self.odometry))
-                if not self.defer_log:
-                    self._write_log()
+            self._account(k, tick, out, state.phase, slot, end, wait_ms, overrun, missing)
             if self.log and self.log.error and state.stop_reason is None:
                 text = f"driver log: {self.log.error} (disk full or file size limit)"
                 state, ev = self.cycle.stop_now(state, tick.t, "log", text)
                 self._report((ev,))
+            self._mark("logged")
             self.rt.after_tick(k)
+            self._mark("end")
             k += 1
             n += 1
             r.ticks = k
         self._write_log()
+        if self.trace is not None:
+            self.trace.dump()
         r.completed = state.completed
         r.skipped = pacer.skipped
         r.wall_s = time.monotonic() - t0

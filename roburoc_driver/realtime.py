@@ -15,13 +15,45 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import gc
+import json
 import os
+import threading
+import time
+from array import array
 from dataclasses import dataclass, field
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
 OPT_OUT_ENV = "ROBUROC_NO_REALTIME"  # set (by --no-realtime): normal priority, child too
 GC_YOUNG_EVERY = 10  # ticks between generation-1 collections, in the tick's slack
 GC_FULL_EVERY = 3000  # ticks between full collections (30 s at 100 Hz)
+# A directory: the loop and a realtime emulator record monotonic time stamps of each tick's
+# phases there (``bench loop --trace``); unset: nothing is recorded.
+TRACE_ENV = "ROBUROC_TICK_TRACE"
+
+
+class TickTrace:
+    """Named series of monotonic time stamps (CLOCK_MONOTONIC is one clock for every process
+    of the machine, so the driver's and the emulator's stamps compare), 8 B each, written as
+    one JSON file on :meth:`dump`.  :func:`tick_trace` gives one only when asked for."""
+
+    def __init__(self, name: str, directory: str) -> None:
+        self.path = os.path.join(directory, f"{name}.json")
+        self.series: dict[str, array[float]] = {}
+
+    def mark(self, series: str, t: float | None = None) -> None:
+        s = self.series.get(series)
+        if s is None:
+            s = self.series[series] = array("d")
+        s.append(time.monotonic() if t is None else t)
+
+    def dump(self) -> None:
+        with open(self.path, "w") as f:
+            json.dump({k: v.tolist() for k, v in self.series.items()}, f)
+
+
+def tick_trace(name: str) -> TickTrace | None:
+    directory = os.environ.get(TRACE_ENV)
+    return TickTrace(name, directory) if directory else None
 
 
 @dataclass
@@ -32,6 +64,7 @@ class Realtime:
     locked: bool = False
     gc_managed: bool = False
     refused: list[str] = field(default_factory=list)
+    raised: list[int] = field(default_factory=list)  # other threads' ids put at FIFO
 
     def message(self) -> str:
         if self.priority == 0 and not self.locked and not self.gc_managed:
@@ -54,9 +87,10 @@ class Realtime:
     def leave(self) -> None:
         """Back to normal scheduling and automatic GC (the process goes on, e.g. a bench)."""
         if self.priority:
-            with contextlib.suppress(OSError):
-                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-            self.priority = 0
+            for tid in (0, *self.raised):
+                with contextlib.suppress(OSError):
+                    os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+            self.priority, self.raised = 0, []
         if self.locked:  # MCL_FUTURE would lock everything the process allocates later
             with contextlib.suppress(OSError, AttributeError):
                 ctypes.CDLL(None).munlockall()
@@ -76,6 +110,7 @@ def enter_realtime(priority: int, *, lock_memory: bool = True, manage_gc: bool =
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
         rt.priority = priority
+        rt.raised = _raise_threads(priority)
     except (OSError, AttributeError) as exc:
         rt.refused.append(f"SCHED_FIFO: {getattr(exc, 'strerror', None) or exc}")
     if lock_memory:
@@ -93,3 +128,35 @@ def enter_realtime(priority: int, *, lock_memory: bool = True, manage_gc: bool =
         gc.disable()
         rt.gc_managed = True
     return rt
+
+
+def _raise_threads(priority: int) -> list[int]:
+    """The process's other Python threads already running (started before: they did not
+    inherit the policy, e.g. a reader of a child's output, a parent watcher) to FIFO too: a
+    normal-priority thread that holds the GIL when a CPU hog preempts it would keep the FIFO
+    threads waiting for the GIL (priority inversion through the GIL).  Threads that never
+    take the GIL (a BLAS pool) are left alone: at FIFO their spin-waits would take a CPU."""
+    me, raised = threading.get_native_id(), []
+    for t in threading.enumerate():
+        tid = t.native_id
+        if tid is None or tid == me or not t.is_alive():
+            continue
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            raised.append(tid)
+    return raised
+
+
+def thread_policies(pid: int | None = None) -> list[tuple[int, str, int]]:
+    """(thread id, policy name, priority) of every thread of ``pid`` (this process), from
+    /proc (Linux): for checking that nothing on a realtime run's path runs at normal
+    priority."""
+    names = {os.SCHED_OTHER: "OTHER", os.SCHED_FIFO: "FIFO", os.SCHED_RR: "RR"}
+    out = []
+    base = f"/proc/{pid or os.getpid()}/task"
+    for tid in sorted(int(t) for t in os.listdir(base)):
+        with contextlib.suppress(OSError):
+            policy = os.sched_getscheduler(tid)
+            prio = os.sched_getparam(tid).sched_priority
+            out.append((tid, names.get(policy, str(policy)), prio))
+    return out

@@ -213,7 +213,7 @@ PROTO_TOPICS = {
     "/driver/log": fx.LOG,
 }
 WHEEL_JOINTS = ("wheel_FL", "wheel_FR", "wheel_ML", "wheel_MR", "wheel_RL", "wheel_RR")
-SCENE_EVERY_S = 1.0  # the scene again, for a live viewer that connects later
+SCENE_EVERY_S = 1.0  # the scene again to a live viewer (one that connects later)
 MAX_PENDING_FRAMES = 1000  # a batch of frames goes out at the latest then (boot: SDO traffic)
 
 
@@ -238,6 +238,12 @@ class DriverLog:
         self._frames: list[tuple[str, int, bytes, float]] = []
         self._frames_lock = threading.Lock()
         self._scene = fx.scene_update(scene) if scene else None
+        if self._scene is not None:
+            # Into the file once, before the loop (its entities never expire; a viewer
+            # seeking back finds it), then again only to a live viewer: a long path's scene
+            # is megabytes (8 MB for a 1 km line), and compressing it in a tick each second
+            # cost 15-28 ms (a skipped deadline a second).
+            self.log.write_bytes("/driver/scene", self._scene)
         self._scene_t = -math.inf
         self._geometry = geometry
 
@@ -300,7 +306,7 @@ class DriverLog:
         wb("/driver/joints", fx.joint_states(now, joints), now)
         if self._scene is not None and t - self._scene_t >= SCENE_EVERY_S:
             self._scene_t = t
-            wb("/driver/scene", self._scene, now)
+            self.log.write_live("/driver/scene", self._scene, now)
 
     def filter(self, t: float, fusion: Any) -> None:
         self.write_filter(filter_json(t, fusion))

@@ -101,6 +101,11 @@ class McapLog:
             data = json.dumps(_finite(message), separators=(",", ":"), allow_nan=False).encode()
         self.write_bytes(topic, data, log_time_ns)
 
+    def write_live(self, topic: str, data: bytes, log_time_ns: int) -> None:
+        """One message to the live sink only (none: nothing), not into the file."""
+        if self.live is not None:
+            self.live.log(topic, data, log_time_ns)
+
     def write_bytes(self, topic: str, data: bytes, log_time_ns: int | None = None) -> None:
         """One message already encoded for its channel."""
         t = time.time_ns() if log_time_ns is None else log_time_ns

@@ -9,7 +9,7 @@ import threading
 
 import pytest
 
-from roburoc_driver.realtime import OPT_OUT_ENV, enter_realtime
+from roburoc_driver.realtime import OPT_OUT_ENV, enter_realtime, thread_policies
 
 
 def _policy_in_new_thread() -> int:
@@ -42,3 +42,26 @@ def test_opt_out_leaves_the_process_alone(monkeypatch):
     assert rt.priority == 0 and gc.isenabled()
     assert rt.message() == "real-time priority off"
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
+
+
+def test_threads_started_before_are_raised_and_restored(monkeypatch):
+    """A thread already running (a child's output reader, a parent watcher) would hold the
+    GIL at normal priority: it is put at FIFO too, and back by leave()."""
+    monkeypatch.delenv(OPT_OUT_ENV, raising=False)
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait)
+    t.start()
+    try:
+        assert os.sched_getscheduler(t.native_id) == os.SCHED_OTHER
+        rt = enter_realtime(10, lock_memory=False, manage_gc=False)
+        try:
+            if rt.priority == 0:
+                pytest.skip(f"SCHED_FIFO not permitted here: {rt.message()}")
+            assert os.sched_getscheduler(t.native_id) == os.SCHED_FIFO
+            assert (t.native_id, "FIFO", 10) in thread_policies()
+        finally:
+            rt.leave()
+        assert os.sched_getscheduler(t.native_id) == os.SCHED_OTHER
+    finally:
+        stop.set()
+        t.join()
