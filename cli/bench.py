@@ -43,6 +43,13 @@ def machine() -> str:
     default=None,
     help="socketcan:CHANNEL or remote:ws://127.0.0.1:PORT (default: a private port).",
 )
+@click.option(
+    "--trace",
+    is_flag=True,
+    help="Realtime rows: stamp each tick's phases (and the emulator's answers) and say "
+    "where the late ticks' time went.",
+)
+@click.option("--realtime-only", is_flag=True, help="Only the realtime rows (no lockstep).")
 @handle_errors
 def loop(
     seconds: float,
@@ -51,6 +58,8 @@ def loop(
     as_json: bool,
     out: str | None,
     bus: str | None,
+    trace: bool,
+    realtime_only: bool,
 ) -> None:
     """Lateness p50/p99/max and overruns of the realtime loop at 100 Hz and 500 Hz on flat
     ground, and the lockstep real-time factor at 100 Hz on flat, step and sine ground (20 m
@@ -69,7 +78,16 @@ def loop(
         if not 0 <= load <= 64:
             raise ConfigError("--load must be in [0, 64]")
         with cpu_hogs(load):
-            rows = run_loop_bench(params, params_file, seconds, base, bus, say)
+            rows = run_loop_bench(
+                params,
+                params_file,
+                seconds,
+                base,
+                bus,
+                say,
+                trace=trace,
+                realtime_only=realtime_only,
+            )
     finally:
         if not out:
             shutil.rmtree(base, ignore_errors=True)
@@ -89,6 +107,11 @@ def loop(
             f"{r['lateness_max_ms']:>7.2f} {r['overruns']:>8} {r['skipped_deadlines']:>7} "
             f"{r['bus_load_percent']:>6.1f} {r['real_time_factor']:>6.2f}"
         )
+    for r in rows:
+        if "trace" in r:
+            _echo_trace(r["rate_hz"], r["trace"])
+    if realtime_only:
+        return
     click.echo("lockstep tick split, ms per tick (parts overlap across the two processes):")
     parts = ("tick", "physics", "firmware", "transport", "driver", "logging")
     parts += ("cpu_driver", "cpu_emulator", "cpu_truth_writer")
@@ -97,6 +120,20 @@ def loop(
         if "split_ms" in r:
             sp = r["split_ms"]
             click.echo(f"{r['scene']:<16} " + " ".join(f"{sp.get(p, 0.0):>9.3f}" for p in parts))
+
+
+def _echo_trace(rate: float, tr: dict) -> None:
+    """A realtime row's trace: the late ticks by cause, the phases' p99/max."""
+    causes = "; ".join(f"{n} {c}" for c, n in sorted(tr["causes"].items(), key=lambda x: -x[1]))
+    click.echo(f"{rate:g} Hz: {tr['late_ticks']} late ticks" + (f": {causes}" if causes else ""))
+    phases = {**tr["phases_ms"], **{f"emulator {k}": v for k, v in tr["emulator_ms"].items()}}
+    click.echo(
+        "  p99/max ms: "
+        + ", ".join(f"{k} {v['p99']:.2f}/{v['max']:.2f}" for k, v in phases.items() if v)
+    )
+    for who, threads in tr["threads_not_fifo"].items():
+        if threads:
+            click.echo(f"  {who} threads not at SCHED_FIFO: {threads}")
 
 
 @bench.command("forces")

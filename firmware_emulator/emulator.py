@@ -52,7 +52,7 @@ from roburoc_driver.model.terrain import Scene
 from roburoc_driver.protocol.clock import Clock
 from roburoc_driver.protocol.nmt import COB_HEARTBEAT, COB_SYNC, NODE_ID_MASK
 from roburoc_driver.protocol.nodes import NODES, resolve_node
-from roburoc_driver.realtime import tick_trace
+from roburoc_driver.realtime import thread_policies, tick_trace
 from roburoc_driver.spec import parse_spec
 
 log = logging.getLogger(__name__)
@@ -118,6 +118,7 @@ class _Network(canopen.Network):
 
 
 STOP_TICK_WAIT_S = 3.0  # how long a stop waits for the lockstep tick under way
+TRACE_THREADS_AT = 100  # the SYNC after which a traced run records its threads' policies
 
 
 class Emulator:
@@ -270,6 +271,8 @@ class Emulator:
                     node.on_sync(counter)
             if trace is not None:
                 trace.mark("answered")
+                if self.sync_count == TRACE_THREADS_AT:
+                    trace.threads = thread_policies()
 
     def _batch(self) -> contextlib.AbstractContextManager[None]:
         """One tick's TPDOs leave as one message on the batched link, marked as the answer to

@@ -48,8 +48,10 @@ from roburoc_driver.protocol.cia402 import State402
 from roburoc_driver.protocol.clock import CLOCKS, Clock
 from roburoc_driver.protocol.nodes import DRIVE_IDS
 from roburoc_driver.protocol.schedule import SyncSchedule, sync_counter
-from roburoc_driver.realtime import Realtime, enter_realtime, tick_trace
+from roburoc_driver.realtime import Realtime, enter_realtime, thread_policies, tick_trace
 from roburoc_driver.vocabulary import Controller, DriveMode, Estimate
+
+TRACE_THREADS_AT = 100  # the tick after which a traced run records its threads' policies
 
 
 @dataclass(frozen=True)
@@ -314,6 +316,8 @@ class Loop:
     def _mark(self, series: str, t: float | None = None) -> None:
         if self.trace is not None:
             self.trace.mark(series, t)
+            if series == "end" and len(self.trace.series[series]) == TRACE_THREADS_AT:
+                self.trace.threads = thread_policies()  # every thread is running by now
 
     def _write_log(self) -> None:
         """Write the tick's log records, if not yet written."""

@@ -39,6 +39,7 @@ class TickTrace:
     def __init__(self, name: str, directory: str) -> None:
         self.path = os.path.join(directory, f"{name}.json")
         self.series: dict[str, array[float]] = {}
+        self.threads: list[tuple[int, str, str, int]] = []  # thread_policies(), once running
 
     def mark(self, series: str, t: float | None = None) -> None:
         s = self.series.get(series)
@@ -48,7 +49,8 @@ class TickTrace:
 
     def dump(self) -> None:
         with open(self.path, "w") as f:
-            json.dump({k: v.tolist() for k, v in self.series.items()}, f)
+            out = {k: v.tolist() for k, v in self.series.items()}
+            json.dump(out | {"threads": self.threads}, f)
 
 
 def tick_trace(name: str) -> TickTrace | None:
@@ -147,16 +149,15 @@ def _raise_threads(priority: int) -> list[int]:
     return raised
 
 
-def thread_policies(pid: int | None = None) -> list[tuple[int, str, int]]:
-    """(thread id, policy name, priority) of every thread of ``pid`` (this process), from
-    /proc (Linux): for checking that nothing on a realtime run's path runs at normal
-    priority."""
-    names = {os.SCHED_OTHER: "OTHER", os.SCHED_FIFO: "FIFO", os.SCHED_RR: "RR"}
+def thread_policies(pid: int | None = None) -> list[tuple[int, str, str, int]]:
+    """(thread id, name, policy, priority) of every thread of this process (or ``pid``, then
+    without names), from /proc (Linux): for checking that nothing on a realtime run's path
+    runs at normal priority.  Threads Python did not start (a BLAS pool) have no name."""
+    policies = {os.SCHED_OTHER: "OTHER", os.SCHED_FIFO: "FIFO", os.SCHED_RR: "RR"}
+    names = {t.native_id: t.name for t in threading.enumerate()} if pid is None else {}
     out = []
-    base = f"/proc/{pid or os.getpid()}/task"
-    for tid in sorted(int(t) for t in os.listdir(base)):
+    for tid in sorted(int(t) for t in os.listdir(f"/proc/{pid or os.getpid()}/task")):
         with contextlib.suppress(OSError):
-            policy = os.sched_getscheduler(tid)
-            prio = os.sched_getparam(tid).sched_priority
-            out.append((tid, names.get(policy, str(policy)), prio))
+            policy = policies.get(os.sched_getscheduler(tid), "other")
+            out.append((tid, names.get(tid, ""), policy, os.sched_getparam(tid).sched_priority))
     return out

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import subprocess
 import sys
 import time
@@ -30,6 +31,9 @@ from roburoc_driver.experiments.simrun import choose_bus
 from roburoc_driver.loop import RunConfig, RunResult, run_driver
 from roburoc_driver.model.params import Params
 from roburoc_driver.planning.paths import parse_path
+from roburoc_driver.realtime import TRACE_ENV
+
+from .trace import analyze_trace
 
 REALTIME = (100.0, 500.0)
 LOCKSTEP_SCENES = ("flat", "step:height=0.1", "sine-ground")
@@ -99,15 +103,20 @@ def run_loop_bench(
     base: FsPath,
     bus: str | None,
     say: Callable[[str], None] = lambda m: None,
+    *,
+    trace: bool = False,
+    realtime_only: bool = False,
 ) -> list[dict]:
     """One row per configuration: realtime at each rate in :data:`REALTIME` on flat ground
     (``seconds`` of loop time), lockstep at 100 Hz on each of :data:`LOCKSTEP_SCENES`
-    (the issue's 20 m line at 2 m/s, at most ``seconds``)."""
+    (the issue's 20 m line at 2 m/s, at most ``seconds``; none if ``realtime_only``).
+    ``trace``: each realtime row also says where its late ticks' time went (bench/trace.py;
+    the stamps stay in the run's directory)."""
     runs: list[tuple[str, float, str, RunConfig]] = []
     for rate in REALTIME:
         cfg = RunConfig(parse_path("line:length=1000"), "kinematic", 0.5, seconds, rate)
         runs.append(("realtime", rate, "flat", cfg))
-    for scene in LOCKSTEP_SCENES:
+    for scene in () if realtime_only else LOCKSTEP_SCENES:
         path = parse_path(LOCKSTEP_PATH)
         cfg = RunConfig(path, "kinematic", LOCKSTEP_SPEED, seconds, 100.0, "lockstep")
         runs.append(("lockstep", 100.0, scene, cfg))
@@ -116,11 +125,19 @@ def run_loop_bench(
         d = base / f"{clock}-{rate:g}hz-{scene.split(':')[0]}"
         d.mkdir(parents=True, exist_ok=True)
         say(f"running {clock} at {rate:g} Hz on {scene} ...")
-        result, emu = _run(params, params_file, scene, cfg, choose_bus(bus), d)
+        traced = trace and clock == "realtime"
+        if traced:
+            os.environ[TRACE_ENV] = str(d)  # the loop and the emulator child read it
+        try:
+            result, emu = _run(params, params_file, scene, cfg, choose_bus(bus), d)
+        finally:
+            os.environ.pop(TRACE_ENV, None)
         s = result.summary()
         row = {k: s[k] for k in KEYS} | {"clock": clock, "rate_hz": rate, "scene": scene}
         if clock == "lockstep":
             row["split_ms"] = split_ms(result, emu)
+        if traced:
+            row["trace"] = analyze_trace(d, 1.0 / rate)
         rows.append(row)
     return rows
 

@@ -58,7 +58,7 @@ def test_threads_started_before_are_raised_and_restored(monkeypatch):
             if rt.priority == 0:
                 pytest.skip(f"SCHED_FIFO not permitted here: {rt.message()}")
             assert os.sched_getscheduler(t.native_id) == os.SCHED_FIFO
-            assert (t.native_id, "FIFO", 10) in thread_policies()
+            assert (t.native_id, t.name, "FIFO", 10) in thread_policies()
         finally:
             rt.leave()
         assert os.sched_getscheduler(t.native_id) == os.SCHED_OTHER
