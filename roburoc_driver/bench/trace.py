@@ -42,11 +42,13 @@ def _pct(v: np.ndarray) -> dict[str, float]:
     }
 
 
-def _emulator_answer(em: dict, t_sync: float) -> tuple[float, float] | None:
-    """(received, answered) of the emulator's SYNC following ``t_sync``, within 50 ms."""
+def _emulator_answer(em: dict, t_start: float, t_next: float) -> tuple[float, float] | None:
+    """(received, answered) of the first SYNC the emulator received between a tick's start
+    (before its SYNC left: the loop's own stamp may come after the emulator's) and the next
+    tick's start."""
     rx, ans = em.get("sync_rx", []), em.get("answered", [])
-    j = bisect.bisect_left(rx, t_sync)
-    if j < min(len(rx), len(ans)) and rx[j] - t_sync < 0.05:
+    j = bisect.bisect_left(rx, t_start)
+    if j < min(len(rx), len(ans)) and rx[j] < t_next:
         return rx[j], ans[j]
     return None
 
@@ -55,7 +57,7 @@ def _cause(d: dict[str, np.ndarray], em: dict, p: int, meant: float) -> tuple[st
     """Why the tick after tick ``p`` was late, and tick ``p``'s phases in ms."""
     ph = {k: float(d[b][p] - d[a][p]) for k, (a, b) in PHASES.items()}
     ms = {k: round(v * 1e3, 3) for k, v in ph.items()}
-    answer = _emulator_answer(em, float(d["sync"][p]))
+    answer = _emulator_answer(em, float(d["start"][p]), float(d["start"][p + 1]))
     if answer is not None:
         rx, ans = answer
         emu = {"sync_rx": rx - d["sync"][p], "answer": ans - rx, "arrival": d["tpdo"][p] - ans}
@@ -92,8 +94,11 @@ def analyze_trace(directory: str | Path, period_s: float, late_ms: float = 1.0) 
             | {"cause": cause, "previous_tick_ms": ms}
         )
     late.sort(key=lambda r: -(r["lateness_ms"] + 1e3 * period_s * r["skipped"]))
-    rx = [a for a in (_emulator_answer(em, float(t)) for t in d["sync"]) if a is not None]
-    sync = d["sync"][: len(rx)]
+    found = [
+        (i, _emulator_answer(em, float(d["start"][i]), float(d["start"][i + 1])))
+        for i in range(n - 1)
+    ]
+    rx = [(float(d["sync"][i]), a) for i, a in found if a is not None]
     steps = min(len(em.get("step_start", [])), len(em.get("step_end", [])))
     return {
         "ticks": n,
@@ -101,8 +106,8 @@ def analyze_trace(directory: str | Path, period_s: float, late_ms: float = 1.0) 
         "causes": dict(causes),
         "phases_ms": {k: _pct(d[b] - d[a]) for k, (a, b) in PHASES.items()},
         "emulator_ms": {
-            "sync_rx": _pct(np.array([r for r, _ in rx]) - sync) if rx else {},
-            "answer": _pct(np.array([a - r for r, a in rx])),
+            "sync_rx": _pct(np.array([r - t for t, (r, _) in rx])),
+            "answer": _pct(np.array([a - r for _, (r, a) in rx])),
             "physics_step": _pct(
                 np.asarray(em.get("step_end", [])[:steps])
                 - np.asarray(em.get("step_start", [])[:steps])
