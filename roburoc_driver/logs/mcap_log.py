@@ -19,8 +19,10 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Protocol
 
+import orjson
 from mcap.exceptions import McapError
-from mcap.records import Channel, Message, Schema
+from mcap.opcode import Opcode
+from mcap.records import Channel, Message, MessageIndex, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
@@ -48,6 +50,75 @@ def _finite(obj: Any) -> Any:
     return obj
 
 
+def encode_json(message: dict[str, Any]) -> bytes:
+    """Compact JSON; inf and NaN (JSON has none) as null, "not available".  orjson: ~1 us
+    a driver record where the standard library's float formatting took ~30 (the driver
+    writes six a tick); the same values when read back.  What orjson refuses (a non-string
+    key, an int beyond 64 bits) goes through the standard library as before."""
+    try:
+        return orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY)
+    except TypeError:
+        pass
+    try:
+        return json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+    except ValueError:
+        return json.dumps(_finite(message), separators=(",", ":"), allow_nan=False).encode()
+
+
+CHUNK_SIZE = 256 * 1024
+_MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish
+
+
+class _Writer(Writer):
+    """The ``mcap`` package's Writer with :meth:`add_message` packing each Message record in
+    one struct call: the same bytes, message index and statistics as ``Writer.add_message``
+    (mcap 1.6: tests/unit/test_mcap_json.py compares the files), ~1 us a message where the
+    record's field-by-field writing took ~4 (the driver writes ten a tick, the truth writer
+    three a sample).  Another ``mcap`` whose Writer lacks those internals: its own method."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        names = ("_Writer__statistics", "_Writer__chunk_builder", "_Writer__chunk_size")
+        self._fast = all(getattr(self, n, None) is not None for n in names) and hasattr(
+            self, "_Writer__finalize_chunk"
+        )
+
+    def add_message(
+        self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0
+    ) -> None:
+        if not self._fast:
+            super().add_message(channel_id, log_time, data, publish_time, sequence)
+            return
+        stats = self._Writer__statistics  # type: ignore[attr-defined]
+        if stats.message_count == 0:
+            stats.message_start_time = log_time
+        else:
+            stats.message_start_time = min(log_time, stats.message_start_time)
+        stats.message_end_time = max(log_time, stats.message_end_time)
+        stats.channel_message_counts[channel_id] += 1
+        stats.message_count += 1
+        chunk = self._Writer__chunk_builder  # type: ignore[attr-defined]
+        if chunk.num_messages == 0:
+            chunk.message_start_time = log_time
+        else:
+            chunk.message_start_time = min(chunk.message_start_time, log_time)
+        chunk.message_end_time = max(chunk.message_end_time, log_time)
+        index = chunk.message_indices.get(channel_id)
+        if index is None:
+            index = chunk.message_indices[channel_id] = MessageIndex(channel_id, [])
+        buf = chunk.record_writer._buffer
+        index.records.append((log_time, buf.tell()))
+        chunk.num_messages += 1
+        buf.write(
+            _MESSAGE.pack(
+                Opcode.MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time
+            )
+        )
+        buf.write(data)
+        if buf.tell() > self._Writer__chunk_size:  # type: ignore[attr-defined]
+            self._Writer__finalize_chunk()  # type: ignore[attr-defined]
+
+
 class McapLog:
     """Thread-safe JSON MCAP writer."""
 
@@ -64,7 +135,7 @@ class McapLog:
             self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
         except OSError as exc:
             raise ConfigError(f"cannot write log {self.path}: {exc.strerror}") from None
-        self._writer = Writer(self._file, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
+        self._writer = _Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
         self._writer.start(profile=profile, library="roburoc")
         self._lock = threading.Lock()
         self._channels: dict[str, int] = {}
@@ -95,11 +166,7 @@ class McapLog:
         return cid
 
     def write(self, topic: str, message: dict[str, Any], log_time_ns: int | None = None) -> None:
-        try:
-            data = json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
-        except ValueError:  # JSON has no inf/NaN: they are logged as null ("not available")
-            data = json.dumps(_finite(message), separators=(",", ":"), allow_nan=False).encode()
-        self.write_bytes(topic, data, log_time_ns)
+        self.write_bytes(topic, encode_json(message), log_time_ns)
 
     def write_live(self, topic: str, data: bytes, log_time_ns: int) -> None:
         """One message to the live sink only (none: nothing), not into the file."""
