@@ -16,7 +16,8 @@ def _ticks(trace: TickTrace, emu: TickTrace, slow: dict[int, tuple[str, float]])
         deadline = t0 + n * T
         kind, extra = slow.get(k, ("", 0.0))
         start = deadline + (extra if kind == "wake" else 0.0)
-        stamps = dict(zip(STAMPS, (deadline, start, *(start + 3e-4 * i for i in range(1, 7)))))
+        times = (deadline, start, *(start + 3e-4 * i for i in range(1, 7)))
+        stamps = dict(zip(STAMPS, times, strict=True))
         if kind in STAMPS:  # this phase and every later stamp pushed by ``extra``
             for s in STAMPS[STAMPS.index(kind) :]:
                 stamps[s] += extra
