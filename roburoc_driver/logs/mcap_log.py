@@ -168,6 +168,11 @@ class McapLog:
     def write(self, topic: str, message: dict[str, Any], log_time_ns: int | None = None) -> None:
         self.write_bytes(topic, encode_json(message), log_time_ns)
 
+    def write_live(self, topic: str, data: bytes, log_time_ns: int) -> None:
+        """One message to the live sink only (none: nothing), not into the file."""
+        if self.live is not None:
+            self.live.log(topic, data, log_time_ns)
+
     def write_bytes(self, topic: str, data: bytes, log_time_ns: int | None = None) -> None:
         """One message already encoded for its channel."""
         t = time.time_ns() if log_time_ns is None else log_time_ns
