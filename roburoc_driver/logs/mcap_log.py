@@ -72,7 +72,7 @@ _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence,
 class _Writer(Writer):
     """The ``mcap`` package's Writer with :meth:`add_message` packing each Message record in
     one struct call: the same bytes, message index and statistics as ``Writer.add_message``
-    (mcap 1.6: tests/unit/test_mcap_json.py compares the files), ~1 us a message where the
+    (mcap 1.6: tests/unit/test_mcap_log.py compares the files), ~1 us a message where the
     record's field-by-field writing took ~4 (the driver writes ten a tick, the truth writer
     three a sample).  Another ``mcap`` whose Writer lacks those internals: its own method."""
 
