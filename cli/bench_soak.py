@@ -37,7 +37,12 @@ def bench_soak(
 ) -> None:
     """One realtime run of MINUTES against a fresh emulator process: per minute, missed
     deadlines, overruns, lateness p50/p99/max, resident memory of driver and emulator, and
-    log sizes; memory growth after a 2-minute warm-up."""
+    log sizes; memory growth after a 2-minute warm-up.
+
+    Beside the run, a probe at real-time priority above the loop's sleeps 1 ms at a time:
+    each of its wake-ups 4 ms or more late is a stall of the machine itself (hypervisor,
+    kernel), which no process of ours can cause. `mach` counts them per minute, `in mach`
+    the missed deadlines that fell inside one."""
     from cli.bench import machine
     from roburoc_driver.bench.soak import run_soak
     from roburoc_driver.errors import ConfigError
@@ -62,14 +67,17 @@ def bench_soak(
         return
     click.echo(f"machine: {machine()}")
     click.echo(
-        f"{'min':>4} {'ticks':>6} {'skip':>5} {'over':>5} {'p50 ms':>7} {'p99 ms':>7} "
-        f"{'max ms':>7} {'drv MB':>7} {'emu MB':>7} {'drv log MB':>10} {'emu log MB':>10}"
+        f"{'min':>4} {'ticks':>6} {'skip':>5} {'in mach':>7} {'over':>5} {'p50 ms':>7} "
+        f"{'p99 ms':>7} {'max ms':>7} {'mach':>5} {'mach max':>8} {'drv MB':>7} {'emu MB':>7} "
+        f"{'drv log MB':>10} {'emu log MB':>10}"
     )
     for r in result["per_minute"]:
         click.echo(
-            f"{r['minute']:>4} {r['ticks']:>6} {r['skipped']:>5} {r['overruns']:>5} "
+            f"{r['minute']:>4} {r['ticks']:>6} {r['skipped']:>5} "
+            f"{r['skipped_in_machine_stalls']:>7} {r['overruns']:>5} "
             f"{r['lateness_p50_ms']:>7.3f} {r['lateness_p99_ms']:>7.3f} "
-            f"{r['lateness_max_ms']:>7.2f} {r.get('driver_rss_mb', 0):>7.1f} "
+            f"{r['lateness_max_ms']:>7.2f} {r['machine_stalls']:>5} "
+            f"{r['machine_stall_max_ms']:>8.1f} {r.get('driver_rss_mb', 0):>7.1f} "
             f"{r.get('emulator_rss_mb', 0):>7.1f} {r.get('driver_log_mb', 0):>10.1f} "
             f"{r.get('emulator_log_mb', 0):>10.1f}"
         )

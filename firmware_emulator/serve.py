@@ -3,6 +3,7 @@ child process (``python -m firmware_emulator``)."""
 
 from __future__ import annotations
 
+import gc
 import json
 import resource
 import signal
@@ -55,6 +56,12 @@ def serve(
         say(rt.message())
     try:
         em.start()
+        # Everything built so far (EDS dictionaries, pybullet's world, ~45,000 objects) lives
+        # as long as the process: out of the collector's sight, a full collection that comes
+        # hours into a run scans only what was made since (measured: 12-16 ms otherwise, a
+        # missed deadline or two at 100 Hz).
+        gc.collect()
+        gc.freeze()
         say(
             f"{READY}: {len(em.nodes)} nodes on {spec} ({spec.source}); scene {sc.spec()}; "
             f"clock {clock}"

@@ -3,7 +3,8 @@
 Per minute of loop time: ticks, missed (skipped) deadlines, overruns, lateness percentiles
 (from the driver log's ``/driver/timing``), resident memory of the driver and of the
 emulator, and the size of both logs (sampled by a thread every few seconds: reading
-``/proc`` and two ``stat`` calls, never on the tick's path).
+``/proc`` and two ``stat`` calls, never on the tick's path); and the machine's own stalls
+beside (``probe.py``), with the missed deadlines that fell inside one.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from pathlib import Path as FsPath
 
 import numpy as np
 
+from roburoc_driver.bench.probe import MachineProbe, attribute
 from roburoc_driver.experiments.simrun import SimSetup, choose_bus, simulate
 from roburoc_driver.logs.inspect import McapScan, iter_messages
 from roburoc_driver.loop import RunConfig
@@ -87,22 +89,29 @@ class Sampler(threading.Thread):
             self.sample()
 
 
-def _timing_by_minute(driver_log: FsPath, period: float) -> dict[int, dict]:
-    """Per minute of loop time: ticks, lateness p50/p99/max, overruns, skipped deadlines."""
-    t, late, over = [], [], []
-    for _, _, m in iter_messages(McapScan(driver_log), {"/driver/timing"}):
+def _timing_by_minute(
+    driver_log: FsPath, period: float, stalls: list[tuple[float, float]]
+) -> tuple[dict[int, dict], float]:
+    """Per minute of loop time: ticks, lateness p50/p99/max, overruns, skipped deadlines
+    (and of those, the ones inside a machine stall: ``probe.attribute``); and the wall time
+    of the loop's start."""
+    t, late, over, wall = [], [], [], []
+    for _, log_ns, m in iter_messages(McapScan(driver_log), {"/driver/timing"}):
         t.append(m["t"])
         late.append(m["lateness_ms"])
         over.append(bool(m["overrun"]))
+        wall.append(log_ns / 1e9)
     ta, la, oa = np.array(t), np.array(late), np.array(over)
     # a slot gap > 1 between consecutive logged ticks: deadlines skipped
     steps = np.round(np.diff(ta) / period) - 1 if len(ta) else ta
     gaps = np.concatenate([[0], np.maximum(0, steps)]) if len(ta) else ta
     out: dict[int, dict] = {}
     minute = (ta // 60).astype(int) if len(ta) else ta.astype(int)
+    wa = np.array(wall)
     for m in np.unique(minute):
         sel = minute == m
         lat = la[sel]
+        skips = [(float(w), int(g)) for w, g in zip(wa[sel], gaps[sel], strict=True) if g > 0]
         out[int(m)] = {
             "ticks": int(sel.sum()),
             "lateness_p50_ms": float(np.percentile(lat, 50)),
@@ -110,7 +119,22 @@ def _timing_by_minute(driver_log: FsPath, period: float) -> dict[int, dict]:
             "lateness_max_ms": float(lat.max()),
             "overruns": int(oa[sel].sum()),
             "skipped": int(gaps[sel].sum()),
+            "skipped_in_machine_stalls": attribute(skips, stalls),
         }
+    return out, (wall[0] - t[0]) if wall else 0.0
+
+
+def _stalls_by_minute(stalls: list[tuple[float, float]], t0: float) -> dict[int, dict]:
+    """The machine probe's stalls per minute of the run (``t0``: the loop's first tick)."""
+    out: dict[int, dict] = {}
+    for end, ms in stalls:
+        if end < t0:
+            continue
+        row = out.setdefault(
+            int((end - t0) // 60), {"machine_stalls": 0, "machine_stall_max_ms": 0.0}
+        )
+        row["machine_stalls"] += 1
+        row["machine_stall_max_ms"] = max(row["machine_stall_max_ms"], ms)
     return out
 
 
@@ -145,15 +169,23 @@ def run_soak(
     setup = SimSetup(params, params_file, "flat", cfg, choose_bus(bus), base)
     sampler = Sampler(base)
     sampler.start()
+    probe = MachineProbe(base / "machine_stalls.txt", min(params.loop.realtime_priority + 1, 99))
     say(f"soak: realtime at {rate_hz:g} Hz for {minutes:g} min, logs in {base} ...")
     try:
         _, summary = simulate(setup, progress=lambda m: None)
     finally:
+        probe.stop()
         sampler.stop.set()
         sampler.join()
-    timing = _timing_by_minute(base / "driver.mcap", 1.0 / rate_hz)
+    stalls = probe.stalls()
+    timing, t0 = _timing_by_minute(base / "driver.mcap", 1.0 / rate_hz, stalls)
     memory = _memory_by_minute(sampler.rows)
-    per_minute = [{"minute": m, **timing[m], **memory.get(m, {})} for m in sorted(timing)]
+    machine = _stalls_by_minute(stalls, t0)
+    none = {"machine_stalls": 0, "machine_stall_max_ms": 0.0}
+    per_minute = [
+        {"minute": m, **timing[m], **machine.get(m, none), **memory.get(m, {})}
+        for m in sorted(timing)
+    ]
     return {
         "minutes": minutes,
         "rate_hz": rate_hz,
@@ -169,6 +201,9 @@ def _totals(summary: dict, per_minute: list[dict], rows: list) -> dict:
     return {
         "ticks": summary["ticks"],
         "skipped_deadlines": summary["skipped_deadlines"],
+        "skipped_in_machine_stalls": sum(m["skipped_in_machine_stalls"] for m in per_minute),
+        "machine_stalls": sum(m["machine_stalls"] for m in per_minute),
+        "machine_stall_max_ms": max((m["machine_stall_max_ms"] for m in per_minute), default=0),
         "overruns": summary["overruns"],
         "missing_tpdo_ticks": summary["missing_tpdo_ticks"],
         "safe_stops": summary["safe_stop_reasons"],
