@@ -64,7 +64,11 @@ def loop(
     """Lateness p50/p99/max and overruns of the realtime loop at 100 Hz and 500 Hz on flat
     ground, and the lockstep real-time factor at 100 Hz on flat, step and sine ground (20 m
     line at 2 m/s) with the split of a tick in ms (physics, firmware, transport, driver,
-    logging), each against a fresh emulator process; `--load N` runs N CPU hogs beside."""
+    logging), each against a fresh emulator process; `--load N` runs N CPU hogs beside.
+
+    Realtime rows also count the machine's own stalls during the run (`mach`: a probe above
+    the loop's priority woke 4 ms or more late, which no process of ours can cause) and the
+    skipped deadlines that fell inside one (`in mach`)."""
     from roburoc_driver.bench.loop import cpu_hogs, run_loop_bench
     from roburoc_driver.errors import ConfigError
     from roburoc_driver.model.params import load_params
@@ -98,13 +102,15 @@ def loop(
     click.echo(f"machine: {machine()}; {load} CPU hogs beside")
     click.echo(
         f"{'clock':<9} {'rate':>6} {'scene':<16} {'ticks':>6} {'p50 ms':>7} {'p99 ms':>7} "
-        f"{'max ms':>7} {'overruns':>8} {'skipped':>7} {'bus %':>6} {'RTF':>6}"
+        f"{'max ms':>7} {'overruns':>8} {'skipped':>7} {'in mach':>7} {'mach':>5} "
+        f"{'bus %':>6} {'RTF':>6}"
     )
     for r in rows:
         click.echo(
             f"{r['clock']:<9} {r['rate_hz']:>6g} {r['scene']:<16} {r['ticks']:>6} "
             f"{r['lateness_p50_ms']:>7.3f} {r['lateness_p99_ms']:>7.3f} "
             f"{r['lateness_max_ms']:>7.2f} {r['overruns']:>8} {r['skipped_deadlines']:>7} "
+            f"{r.get('skipped_in_machine_stalls', '-'):>7} {r.get('machine_stalls', '-'):>5} "
             f"{r['bus_load_percent']:>6.1f} {r['real_time_factor']:>6.2f}"
         )
     for r in rows:

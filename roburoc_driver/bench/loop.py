@@ -25,6 +25,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path as FsPath
 
 from firmware_emulator import TIMING
+from roburoc_driver.bench.probe import MachineProbe
+from roburoc_driver.bench.soak import machine_totals
 from roburoc_driver.bus import BusSpec
 from roburoc_driver.experiments.emulator_child import EmulatorProcess
 from roburoc_driver.experiments.simrun import choose_bus
@@ -128,12 +130,21 @@ def run_loop_bench(
         traced = trace and clock == "realtime"
         if traced:
             os.environ[TRACE_ENV] = str(d)  # the loop and the emulator child read it
+        probe = None
+        if clock == "realtime":  # the machine's own stalls beside it (bench/probe.py)
+            probe = MachineProbe(
+                d / "machine_stalls.txt", min(params.loop.realtime_priority + 1, 99)
+            )
         try:
             result, emu = _run(params, params_file, scene, cfg, choose_bus(bus), d)
         finally:
             os.environ.pop(TRACE_ENV, None)
+            if probe is not None:
+                probe.stop()
         s = result.summary()
         row = {k: s[k] for k in KEYS} | {"clock": clock, "rate_hz": rate, "scene": scene}
+        if probe is not None:
+            row |= machine_totals(d / "driver.mcap", 1.0 / rate, probe.stalls())
         if clock == "lockstep":
             row["split_ms"] = split_ms(result, emu)
         if traced:

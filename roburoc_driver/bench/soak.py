@@ -89,7 +89,7 @@ class Sampler(threading.Thread):
             self.sample()
 
 
-def _timing_by_minute(
+def timing_by_minute(
     driver_log: FsPath, period: float, stalls: list[tuple[float, float]]
 ) -> tuple[dict[int, dict], float]:
     """Per minute of loop time: ticks, lateness p50/p99/max, overruns, skipped deadlines
@@ -122,6 +122,20 @@ def _timing_by_minute(
             "skipped_in_machine_stalls": attribute(skips, stalls),
         }
     return out, (wall[0] - t[0]) if wall else 0.0
+
+
+def machine_totals(
+    driver_log: FsPath, period: float, stalls: list[tuple[float, float]]
+) -> dict[str, float | int]:
+    """A run's machine stalls (those during its loop) and the skipped deadlines inside one."""
+    timing, t0 = timing_by_minute(driver_log, period, stalls)
+    t_end = t0 + 60 * (max(timing) + 1) if timing else t0
+    during = [ms for end, ms in stalls if t0 <= end <= t_end]
+    return {
+        "machine_stalls": len(during),
+        "machine_stall_max_ms": max(during, default=0.0),
+        "skipped_in_machine_stalls": sum(m["skipped_in_machine_stalls"] for m in timing.values()),
+    }
 
 
 def _stalls_by_minute(stalls: list[tuple[float, float]], t0: float) -> dict[int, dict]:
@@ -178,7 +192,7 @@ def run_soak(
         sampler.stop.set()
         sampler.join()
     stalls = probe.stalls()
-    timing, t0 = _timing_by_minute(base / "driver.mcap", 1.0 / rate_hz, stalls)
+    timing, t0 = timing_by_minute(base / "driver.mcap", 1.0 / rate_hz, stalls)
     memory = _memory_by_minute(sampler.rows)
     machine = _stalls_by_minute(stalls, t0)
     none = {"machine_stalls": 0, "machine_stall_max_ms": 0.0}
