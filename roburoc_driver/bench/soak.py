@@ -40,8 +40,9 @@ def rss_mb(pid: int | str = "self") -> float | None:
     return None
 
 
-def _children() -> list[int]:
-    """Direct children of this process (the emulator), from each process's stat line."""
+def _children(exclude: frozenset[int] = frozenset()) -> list[int]:
+    """Direct children of this process (the emulator; not those in ``exclude``), from each
+    process's stat line."""
     me, out = os.getpid(), []
     for entry in os.listdir("/proc"):
         if not entry.isdigit():
@@ -50,7 +51,7 @@ def _children() -> list[int]:
             stat = FsPath(f"/proc/{entry}/stat").read_text()
         except OSError:
             continue
-        if int(stat.rpartition(")")[2].split()[1]) == me:
+        if int(stat.rpartition(")")[2].split()[1]) == me and int(entry) not in exclude:
             out.append(int(entry))
     return out
 
@@ -58,9 +59,10 @@ def _children() -> list[int]:
 class Sampler(threading.Thread):
     """Every ``SAMPLE_S``: (wall s, driver RSS, emulator RSS, driver log B, emulator log B)."""
 
-    def __init__(self, run_dir: FsPath) -> None:
+    def __init__(self, run_dir: FsPath, exclude: frozenset[int] = frozenset()) -> None:
         super().__init__(name="soak-sampler", daemon=True)
         self.dir = run_dir
+        self.exclude = exclude  # children that are not the emulator (the machine probe)
         self.rows: list[tuple[float, float, float, int, int]] = []
         self.stop = threading.Event()
         self.t0 = time.monotonic()
@@ -72,7 +74,7 @@ class Sampler(threading.Thread):
             return 0
 
     def sample(self) -> None:
-        kids = [rss_mb(p) for p in _children()]
+        kids = [rss_mb(p) for p in _children(self.exclude)]
         emu = max((k for k in kids if k is not None), default=0.0)
         self.rows.append(
             (
@@ -181,9 +183,9 @@ def run_soak(
     path = parse_path(f"line:length={speed * seconds + 50:.0f}")
     cfg = RunConfig(path, "kinematic", speed, seconds, rate_hz, "realtime")
     setup = SimSetup(params, params_file, "flat", cfg, choose_bus(bus), base)
-    sampler = Sampler(base)
-    sampler.start()
     probe = MachineProbe(base / "machine_stalls.txt", min(params.loop.realtime_priority + 1, 99))
+    sampler = Sampler(base, frozenset({probe.proc.pid}))  # its RSS is not the emulator's
+    sampler.start()
     say(f"soak: realtime at {rate_hz:g} Hz for {minutes:g} min, logs in {base} ...")
     try:
         _, summary = simulate(setup, progress=lambda m: None)

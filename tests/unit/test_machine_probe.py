@@ -37,3 +37,16 @@ def test_missed_deadlines_inside_a_stall_are_the_machines():
     assert attribute([inside, during, ours], stalls) == 3
     assert attribute([ours], stalls) == 0
     assert attribute([inside], []) == 0
+
+
+def test_the_soak_sampler_takes_the_probe_for_no_emulator(tmp_path):
+    """The sampler reads the emulator's memory from this process's children: the probe is a
+    child too and is left out (its 12 MB read as the emulator's after the emulator ended)."""
+    from roburoc_driver.bench.soak import _children
+
+    probe = MachineProbe(tmp_path / "stalls.txt", priority=0)
+    try:
+        assert probe.proc.pid in _children()
+        assert probe.proc.pid not in _children(frozenset({probe.proc.pid}))
+    finally:
+        probe.stop()
