@@ -144,7 +144,7 @@ def run_loop_bench(
         s = result.summary()
         row = {k: s[k] for k in KEYS} | {"clock": clock, "rate_hz": rate, "scene": scene}
         if probe is not None:
-            row |= machine_totals(d / "driver.mcap", 1.0 / rate, probe.stalls())
+            row |= machine_totals(d / "driver.mcap", 1.0 / rate, probe)
         if clock == "lockstep":
             row["split_ms"] = split_ms(result, emu)
         if traced:

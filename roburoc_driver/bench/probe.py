@@ -54,9 +54,17 @@ class MachineProbe:
         out = []
         with contextlib.suppress(OSError):
             for line in self.path.read_text().splitlines():
-                t, ms = line.split()
-                out.append((float(t), float(ms)))
+                if not line.startswith("#"):
+                    t, ms = line.split()
+                    out.append((float(t), float(ms)))
         return out
+
+    def realtime(self) -> bool:
+        """Whether the probe ran at SCHED_FIFO: without it (no permission) its stalls also
+        count normal scheduling delays, and an attribution to the machine means little."""
+        with contextlib.suppress(OSError):
+            return self.path.read_text().startswith("# SCHED_FIFO")
+        return False
 
 
 def attribute(skips: Sequence[tuple[float, int]], stalls: Sequence[tuple[float, float]]) -> int:
@@ -75,9 +83,13 @@ def attribute(skips: Sequence[tuple[float, int]], stalls: Sequence[tuple[float, 
 def _run(path: str, priority: int) -> None:
     signal.signal(signal.SIGTERM, lambda *a: sys.exit(0))
     parent = int(os.environ.get("ROBUROC_PROBE_PARENT", "0"))
-    with contextlib.suppress(OSError, AttributeError):
+    try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        policy = f"SCHED_FIFO {priority}"
+    except (OSError, AttributeError, ValueError) as exc:
+        policy = f"normal priority ({getattr(exc, 'strerror', None) or exc})"
     with open(path, "w", buffering=1) as out:
+        out.write(f"# {policy}\n")
         last = time.monotonic()
         n = 0
         while True:

@@ -126,10 +126,10 @@ def timing_by_minute(
     return out, (wall[0] - t[0]) if wall else 0.0
 
 
-def machine_totals(
-    driver_log: FsPath, period: float, stalls: list[tuple[float, float]]
-) -> dict[str, float | int]:
-    """A run's machine stalls (those during its loop) and the skipped deadlines inside one."""
+def machine_totals(driver_log: FsPath, period: float, probe: MachineProbe) -> dict:
+    """A run's machine stalls (those during its loop) and the skipped deadlines inside one;
+    ``machine_probe_fifo``: whether the probe had real-time priority (else see ``realtime``)."""
+    stalls = probe.stalls()
     timing, t0 = timing_by_minute(driver_log, period, stalls)
     t_end = t0 + 60 * (max(timing) + 1) if timing else t0
     during = [ms for end, ms in stalls if t0 <= end <= t_end]
@@ -137,6 +137,7 @@ def machine_totals(
         "machine_stalls": len(during),
         "machine_stall_max_ms": max(during, default=0.0),
         "skipped_in_machine_stalls": sum(m["skipped_in_machine_stalls"] for m in timing.values()),
+        "machine_probe_fifo": probe.realtime(),
     }
 
 
@@ -206,7 +207,8 @@ def run_soak(
         "minutes": minutes,
         "rate_hz": rate_hz,
         "per_minute": per_minute,
-        "total": _totals(summary, per_minute, sampler.rows),
+        "total": _totals(summary, per_minute, sampler.rows)
+        | {"machine_probe_fifo": probe.realtime()},
     }
 
 

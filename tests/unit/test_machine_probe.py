@@ -22,6 +22,7 @@ def test_a_stopped_probe_reports_the_stall_with_its_length(tmp_path):
     finally:
         probe.stop()
     assert probe.proc.returncode is not None  # stopped, not left behind
+    assert not probe.realtime()  # priority 0: it says it ran at normal priority
     long = [(t, ms) for t, ms in probe.stalls() if ms >= 40.0]
     assert len(long) == 1
     end, ms = long[0]
