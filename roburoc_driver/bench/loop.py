@@ -25,7 +25,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path as FsPath
 
 from firmware_emulator import TIMING
-from roburoc_driver.bench.probe import MachineProbe
+from roburoc_driver.bench.probe import MachineProbe, above
 from roburoc_driver.bench.soak import machine_totals
 from roburoc_driver.bus import BusSpec
 from roburoc_driver.experiments.emulator_child import EmulatorProcess
@@ -132,9 +132,7 @@ def run_loop_bench(
             os.environ[TRACE_ENV] = str(d)  # the loop and the emulator child read it
         probe = None
         if clock == "realtime":  # the machine's own stalls beside it (bench/probe.py)
-            probe = MachineProbe(
-                d / "machine_stalls.txt", min(params.loop.realtime_priority + 1, 99)
-            )
+            probe = MachineProbe(d / "machine_stalls.txt", above(params.loop.realtime_priority))
         try:
             result, emu = _run(params, params_file, scene, cfg, choose_bus(bus), d)
         finally:

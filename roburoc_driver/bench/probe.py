@@ -26,6 +26,11 @@ STALL_MS = 4.0  # a 1 ms sleep that took this long: the process could not run
 SLACK_S = 0.05  # a missed deadline within this of a machine stall is the machine's
 
 
+def above(loop_priority: int) -> int:
+    """The probe's SCHED_FIFO priority: one above the loop's (the emulator runs below it)."""
+    return min(loop_priority + 1, 99)
+
+
 class MachineProbe:
     """The probe child; :meth:`stalls` reads what it wrote, :meth:`stop` ends it."""
 

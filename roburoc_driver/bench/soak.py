@@ -17,7 +17,7 @@ from pathlib import Path as FsPath
 
 import numpy as np
 
-from roburoc_driver.bench.probe import MachineProbe, attribute
+from roburoc_driver.bench.probe import MachineProbe, above, attribute
 from roburoc_driver.experiments.simrun import SimSetup, choose_bus, simulate
 from roburoc_driver.logs.inspect import McapScan, iter_messages
 from roburoc_driver.loop import RunConfig
@@ -184,7 +184,7 @@ def run_soak(
     path = parse_path(f"line:length={speed * seconds + 50:.0f}")
     cfg = RunConfig(path, "kinematic", speed, seconds, rate_hz, "realtime")
     setup = SimSetup(params, params_file, "flat", cfg, choose_bus(bus), base)
-    probe = MachineProbe(base / "machine_stalls.txt", min(params.loop.realtime_priority + 1, 99))
+    probe = MachineProbe(base / "machine_stalls.txt", above(params.loop.realtime_priority))
     sampler = Sampler(base, frozenset({probe.proc.pid}))  # its RSS is not the emulator's
     sampler.start()
     say(f"soak: realtime at {rate_hz:g} Hz for {minutes:g} min, logs in {base} ...")
