@@ -10,16 +10,16 @@ Readings are methods, evaluated when a node samples (a ranger casts its rays at 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
-
-import numpy as np
+from typing import NamedTuple, Protocol
 
 from roburoc_driver.protocol.modes import PumpMode
 
+Vec3 = tuple[float, float, float]
 
-@dataclass(frozen=True)
-class WheelActuation:
-    """One wheel drive's output this step: motor torque, or the holding brake."""
+
+class WheelActuation(NamedTuple):
+    """One wheel drive's output this step: motor torque, or the holding brake (a
+    NamedTuple: six a physics step, 0.3 us each where a frozen dataclass took 1)."""
 
     torque: float  # N m at the wheel (ignored while braking)
     brake: bool
@@ -38,7 +38,7 @@ class PumpActuation:
 class ImuReading:
     yaw_rate: float  # rad/s about body z
     specific_force: tuple[float, float, float]  # m/s^2, body frame
-    velocity: np.ndarray  # world-frame base velocity, for the next step's difference
+    velocity: Vec3  # world-frame base velocity, for the next step's difference
 
 
 class Physics(Protocol):
@@ -68,6 +68,6 @@ class Physics(Protocol):
 
     def bumper(self, front: bool) -> bool: ...
 
-    def imu_reading(self, v_prev: np.ndarray | None, dt: float) -> ImuReading: ...
+    def imu_reading(self, v_prev: Vec3 | None, dt: float) -> ImuReading: ...
 
     def antenna_position(self) -> tuple[float, float]: ...  # east, north, m

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from firmware_emulator.physics.ports import ImuReading, PumpActuation, WheelActuation
+from firmware_emulator.physics.ports import ImuReading, PumpActuation, Vec3, WheelActuation
 from firmware_emulator.physics.quiet import quiet_fds
 
 with quiet_fds():  # pybullet prints its build time to stdout on import
@@ -206,7 +206,7 @@ class World:
     def pitch_angles(self) -> tuple[float, float]:
         return self.pitch
 
-    def imu_reading(self, v_prev: np.ndarray | None, dt: float) -> ImuReading:
+    def imu_reading(self, v_prev: Vec3 | None, dt: float) -> ImuReading:
         yaw_rate, force, v = self.imu(v_prev, dt)
         return ImuReading(yaw_rate, force, v)
 
@@ -360,17 +360,26 @@ class World:
         pos, orn = self.client.getBasePositionAndOrientation(self.robot)
         return pos, self.client.getEulerFromQuaternion(orn)
 
-    def imu(self, v_prev: np.ndarray | None, dt: float) -> tuple[float, tuple, np.ndarray]:
-        """(yaw rate about body z, specific force in the body frame, world velocity)."""
+    def imu(self, v_prev: Vec3 | None, dt: float) -> tuple[float, tuple[float, float, float], Vec3]:
+        """(yaw rate about body z, specific force in the body frame, world velocity).
+
+        Plain floats (R^T x written out from the row-major matrix): read on the last two
+        steps before every SYNC, where numpy's per-call cost on 3-vectors was ~25 us."""
         c = self.client
         _, orn = c.getBasePositionAndOrientation(self.robot)
-        lin, ang = c.getBaseVelocity(self.robot)
-        rot = np.array(c.getMatrixFromQuaternion(orn)).reshape(3, 3)
-        v = np.array(lin)
-        a = np.zeros(3) if v_prev is None else (v - v_prev) / dt
-        f = rot.T @ (a + np.array([0.0, 0.0, self.p.physics.gravity]))
-        w = rot.T @ np.array(ang)
-        return float(w[2]), (float(f[0]), float(f[1]), float(f[2])), v
+        v, (wx, wy, wz) = c.getBaseVelocity(self.robot)
+        m = c.getMatrixFromQuaternion(orn)
+        if v_prev is None:
+            ax = ay = az = 0.0
+        else:
+            ax, ay, az = (v[0] - v_prev[0]) / dt, (v[1] - v_prev[1]) / dt, (v[2] - v_prev[2]) / dt
+        az += self.p.physics.gravity
+        force = (
+            m[0] * ax + m[3] * ay + m[6] * az,
+            m[1] * ax + m[4] * ay + m[7] * az,
+            m[2] * ax + m[5] * ay + m[8] * az,
+        )
+        return m[2] * wx + m[5] * wy + m[8] * wz, force, v
 
     def module_attitude(self, module: int) -> tuple[float, float]:
         """(roll, pitch) of module 0 front, 1 middle, 2 rear, world frame."""
