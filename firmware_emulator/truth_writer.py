@@ -15,11 +15,20 @@ nor does making the record: the tick hands over what it read of the physics stat
 pipe is the bounded queue (a full pipe blocks the tick); the child ends at end of input,
 so it never outlives the emulator, and ignores SIGINT/SIGTERM until then (a Ctrl-C reaches
 the whole process group: the emulator stops cleanly and closes the pipe, the child writes
-to the end)."""
+to the end).
+
+The child runs at SCHED_IDLE (nice 19 where there is none) and gets small batches
+(:data:`PROCESS_BATCH`): on two cores its work then fills the gaps the emulator and the
+driver leave instead of taking a core for ~5 ms every 20 ticks (50 records at ~100 us),
+which left the driver and the emulator one core between them for those ticks (the
+lockstep tick's time outside the emulator's own CPU: 0.43 -> 0.29 ms, ``bench loop``).
+The pipe is widened to hold that backlog (:data:`PIPE_BYTES`, ~2 s of truth)."""
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
+import os
 import pickle
 import queue
 import signal
@@ -36,12 +45,16 @@ from roburoc_driver.logs.truth import EmulatorEvent, TruthLog, TruthState
 BATCH = 50  # records per hand-over (0.2 s of simulated truth at 250 Hz)
 MAX_AGE_S = 0.05  # wall s a record waits at most before it is handed over
 QUEUE = 8  # batches in flight (~2 s of truth)
+PROCESS_BATCH = 3  # records per hand-over to the writer process (about one tick's)
+PIPE_BYTES = 1 << 20  # the pipe to the writer process, when the kernel allows it
 
 Item = tuple[str, Any, int]
 
 
 class _Batches:
     """Records gathered into batches, handed to :meth:`_put` in order."""
+
+    batch = BATCH
 
     def __init__(self) -> None:
         self._pending: list[Item] = []
@@ -68,7 +81,7 @@ class _Batches:
                 self._since = now
             self._pending.append(item)
             fresh = now - self._since < MAX_AGE_S
-            if not flush and len(self._pending) < BATCH and fresh:
+            if not flush and len(self._pending) < self.batch and fresh:
                 return
             batch, self._pending = self._pending, []
             self._put(batch)  # under the lock: batches stay in order
@@ -122,6 +135,8 @@ class TruthWriter(_Batches):
 class TruthWriterProcess(_Batches):
     """:class:`TruthWriter` with the writing in a child process (see the module doc)."""
 
+    batch = PROCESS_BATCH
+
     def __init__(self, path: str) -> None:
         super().__init__()
         try:  # a path that cannot be written is a bad option now, as TruthLog makes it
@@ -133,6 +148,8 @@ class TruthWriterProcess(_Batches):
             stdin=subprocess.PIPE,
             stderr=subprocess.PIPE,
         )
+        with contextlib.suppress(AttributeError, OSError):  # Linux only; capped by the kernel
+            fcntl.fcntl(self._proc.stdin.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
 
     def _put(self, batch: list[Item]) -> None:
         assert self._proc.stdin is not None
@@ -164,10 +181,21 @@ class TruthWriterProcess(_Batches):
             raise self.error
 
 
+def _idle_priority() -> None:
+    """Run only on CPU time nothing else wants (the process inherits the emulator's policy,
+    SCHED_FIFO in a realtime run)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):
+        with contextlib.suppress(OSError):
+            os.setpriority(os.PRIO_PROCESS, 0, 19)
+
+
 def _child(path: str) -> int:
     """The writer process: batches from stdin to the MCAP at ``path`` until end of input."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    _idle_priority()
     log = TruthLog(path)
     inp = sys.stdin.buffer
     try:
