@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 import math
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from canopen.objectdictionary import ObjectDictionary, ODVariable
@@ -51,13 +52,27 @@ class PdoLayout:
     entries: tuple[PdoEntry, ...]
     fmt: str
 
-    @property
+    # Derived once per layout (a PDO is encoded or decoded every tick on both sides; the
+    # properties' generator over the entries cost ~1.5 us a call).
+    @functools.cached_property
     def dlc(self) -> int:
         return sum(e.bits for e in self.entries) // 8
 
-    @property
+    @functools.cached_property
     def keys(self) -> tuple[str, ...]:
         return tuple(e.key for e in self.entries)
+
+    @functools.cached_property
+    def _struct(self) -> struct.Struct:
+        return struct.Struct(self.fmt)
+
+    @functools.cached_property
+    def _scales(self) -> tuple[tuple[str, float, int, int], ...]:
+        return tuple((e.key, e.factor, e.lo, e.hi) for e in self.entries)
+
+    @functools.cached_property
+    def _factors(self) -> tuple[float, ...]:
+        return tuple(e.factor for e in self.entries)
 
     def encode(self, values: dict[str, float], *, clip: bool = False) -> bytes:
         """Physical values (SI, per the EDS Factor) to frame bytes.
@@ -65,35 +80,43 @@ class PdoLayout:
         Strict by default: a value that does not fit raises :class:`EncodeError`. ``clip``
         saturates instead, for commands where saturation is the safe behaviour.
         """
+        return self.encode_seq([values[k] for k in self.keys], clip=clip)
+
+    def encode_seq(self, values: Sequence[float], *, clip: bool = False) -> bytes:
+        """:meth:`encode` of the values in frame order (as many as there are entries)."""
+        if len(values) != len(self._scales):
+            raise EncodeError(f"{self.name}: {len(values)} values for {len(self._scales)} entries")
         out = []
-        for e in self.entries:
-            v = values[e.key]
-            if not math.isfinite(v):  # never saturate a NaN or inf into a command
-                raise EncodeError(f"{self.name}.{e.key}: {v} is not a number that fits")
-            q = v / e.factor
-            if not math.isfinite(q):  # a finite value beyond any raw (1e308 / 1e-4)
-                q = math.copysign(float(e.hi - e.lo + 1), q)
+        isfinite = math.isfinite
+        for (key, factor, lo, hi), v in zip(self._scales, values):  # noqa: B905 (lengths checked above)
+            if not isfinite(v):  # never saturate a NaN or inf into a command
+                raise EncodeError(f"{self.name}.{key}: {v} is not a number that fits")
+            q = v / factor
+            if not isfinite(q):  # a finite value beyond any raw (1e308 / 1e-4)
+                q = math.copysign(float(hi - lo + 1), q)
             raw = round(q)
-            if not e.lo <= raw <= e.hi:
+            if not lo <= raw <= hi:
                 if not clip:
                     raise EncodeError(
-                        f"{self.name}.{e.key}: {v} does not fit ({e.lo * e.factor:g} .. "
-                        f"{e.hi * e.factor:g})"
+                        f"{self.name}.{key}: {v} does not fit ({lo * factor:g} .. {hi * factor:g})"
                     )
-                raw = min(max(raw, e.lo), e.hi)
+                raw = min(max(raw, lo), hi)
             out.append(raw)
-        return struct.pack(self.fmt, *out)
+        return self._struct.pack(*out)
 
     def decode_raw(self, data: bytes) -> dict[str, int]:
         if len(data) != self.dlc:
             raise ProtocolError(f"{self.name}: expected {self.dlc} bytes, got {len(data)}")
-        return dict(zip(self.keys, struct.unpack(self.fmt, data), strict=True))
+        return dict(zip(self.keys, self._struct.unpack(data), strict=True))
 
     def decode(self, data: bytes) -> dict[str, float]:
+        return dict(zip(self.keys, self.decode_seq(data), strict=True))
+
+    def decode_seq(self, data: bytes) -> list[float]:
+        """:meth:`decode`'s values in frame order."""
         if len(data) != self.dlc:
             raise ProtocolError(f"{self.name}: expected {self.dlc} bytes, got {len(data)}")
-        raw = struct.unpack(self.fmt, data)
-        return {e.key: r * e.factor for e, r in zip(self.entries, raw, strict=True)}
+        return [r * f for r, f in zip(self._struct.unpack(data), self._factors, strict=True)]
 
 
 def _default(od: ObjectDictionary, index: int, subindex: int) -> int:

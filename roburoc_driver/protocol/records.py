@@ -10,6 +10,8 @@ record) and, in code that builds a record, when the type checker runs.
 from __future__ import annotations
 
 import dataclasses
+import operator
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar, Self
 
@@ -29,17 +31,21 @@ class Record:
     def values(self) -> dict[str, float]:
         return {name: getattr(self, name) for name in self._fields}
 
+    _int_at: ClassVar[tuple[int, ...]] = ()  # positions of the integer fields
+    _get: ClassVar[Callable[[Record], tuple]]  # the fields' values in frame order
+
     def encode(self, layout: PdoLayout, *, clip: bool = False) -> bytes:
         """Frame bytes through the node's layout (strict unless ``clip``)."""
-        return layout.encode(self.values(), clip=clip)
+        # the fields are the layout's entries in frame order (_bind)
+        return layout.encode_seq(type(self)._get(self), clip=clip)
 
     @classmethod
     def decode(cls, layout: PdoLayout, data: bytes) -> Self:
         """The record of a frame; :class:`ProtocolError` when its length is wrong."""
-        values = layout.decode(data)
-        for name in cls._ints:
-            values[name] = int(values[name])
-        return cls(**values)
+        values = layout.decode_seq(data)
+        for i in cls._int_at:
+            values[i] = int(values[i])
+        return cls(*values)  # type: ignore[call-arg]  # a subclass: its fields, in order
 
 
 @dataclass(frozen=True)
@@ -155,6 +161,9 @@ def _bind(rec: type[Record]) -> None:
         )
     rec._fields = names
     rec._ints = frozenset(f.name for f in fields if f.type in ("int", int))
+    rec._int_at = tuple(i for i, f in enumerate(fields) if f.name in rec._ints)
+    get = operator.attrgetter(*names)
+    rec._get = get if len(names) > 1 else lambda r: (get(r),)
 
 
 for _rec in RECORDS:
