@@ -96,6 +96,34 @@ def slip(
     return (wr - v_t) / den, (vx * ax + vy * ay + vz * az) / den
 
 
+def quaternion_y_axis(q: Vec) -> tuple[float, float, float]:
+    """The y column of the rotation of ``q`` (x, y, z, w): a wheel link's axle.  Bullet's own
+    float operations (btMatrix3x3::setRotation, which ``getMatrixFromQuaternion`` runs),
+    without a call into pybullet per wheel."""
+    x, y, z, w = q
+    s = 2.0 / (x * x + y * y + z * z + w * w)
+    xs, ys, zs = x * s, y * s, z * s
+    return x * ys - w * zs, 1.0 - (x * xs + z * zs), y * zs + w * xs
+
+
+def main_normals(
+    wheel_links: Sequence[int], ground_ids: Sequence[int], points
+) -> list[tuple[float, float, float]]:
+    """Each wheel's main contact normal (largest normal force, ground or face; +z in the
+    air), chosen as :func:`wheel_contacts` chooses it, without its sums."""
+    index = {link: i for i, link in enumerate(wheel_links)}
+    grounds = set(ground_ids)
+    best = [-1.0] * len(index)
+    out: list[tuple[float, float, float]] = [(0.0, 0.0, 1.0)] * len(index)
+    for cp in points:
+        i = index.get(cp[3])
+        if i is None or cp[2] not in grounds:
+            continue
+        if cp[9] > best[i]:
+            best[i], out[i] = cp[9], tuple(cp[7])
+    return out
+
+
 def wheel_contacts(
     client,
     robot: int,
@@ -175,14 +203,16 @@ class SlipTyres:
             states = c.getLinkStates(self.robot, self.links, computeLinkVelocity=1)
         if contacts is None:
             contacts = wheel_contacts(c, self.robot, self.links, self.ground_ids, states)
-        for i, (st, wc) in enumerate(zip(states, contacts, strict=True)):
-            m = c.getMatrixFromQuaternion(st[5])  # row-major 3x3
-            axle = (m[1], m[4], m[7])  # the wheel link's y column: its axle
-            k, lat = slip(
-                st[6], st[7], axle, wc.normal_dir, self.radius, self.tyre.slip_velocity_eps
-            )
-            self.kappa[i], self.lateral[i], self.x[i] = k, lat, st[0][0]
+        self.measure_slip([wc.normal_dir for wc in contacts], states)
         return contacts
+
+    def measure_slip(self, normals: Sequence[Vec], states) -> None:
+        """:meth:`measure` from each wheel's main-contact normal alone (``main_normals``):
+        the friction update's need on the steps whose contact totals nobody reads."""
+        radius, eps = self.radius, self.tyre.slip_velocity_eps
+        for i, (st, n) in enumerate(zip(states, normals, strict=True)):
+            k, lat = slip(st[6], st[7], quaternion_y_axis(st[5]), n, radius, eps)
+            self.kappa[i], self.lateral[i], self.x[i] = k, lat, st[0][0]
 
     def update(self, mu_at: Callable[[float], float], measured: bool = False) -> None:
         """Set each wheel's friction limit for the next step from the slip measured now

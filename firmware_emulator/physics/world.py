@@ -34,6 +34,7 @@ from firmware_emulator.physics.truth_sample import (
 from firmware_emulator.physics.tyre import (
     SlipTyres,
     WheelContact,
+    main_normals,
     tyre_dynamics,
     wheel_contacts,
 )
@@ -316,7 +317,13 @@ class World:
 
     def _update_friction(self) -> None:
         if self.tyre_model == "slip":
-            self._measured_tyres()
+            # The full split when the truth read it on this state, else the main normals
+            # alone (the same slip: the truth reads every truth_decimation-th state only).
+            hit = self._cache.get("tyres")
+            if hit is None or hit[0] != self._epoch:
+                points = self._contact_points()
+                normals = main_normals(self._wheel_links, self._grounds, points)
+                self.tyres.measure_slip(normals, self._wheel_states())
             self.tyres.update(self.scene.mu_at, measured=True)
             return
         for i, link in enumerate(self.wheel_joints):
