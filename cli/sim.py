@@ -110,7 +110,7 @@ def sim(
     spec = choose_bus(bus)
     run_dir = make_run_dir(out)
     progress = (lambda m: click.echo(m, err=True)) if as_json else click.echo
-    setup = SimSetup(params, params_file, scene, cfg, spec, run_dir, live)
+    setup = SimSetup(params, params_file, scene, cfg, spec, run_dir, live, alone=True)
     result, summary = simulate(setup, progress, faults)
     if as_json:
         print_json(summary)

@@ -1,6 +1,7 @@
 """``python -m firmware_emulator``: the emulator child process started by
-:mod:`roburoc_driver.experiments.emulator_child` (same options as `roburoc emulate`, no help:
-users run `roburoc emulate`)."""
+:mod:`roburoc_driver.experiments.emulator_child`.  The options of `roburoc emulate` (no
+help: users run `roburoc emulate`) and ``--tick-cpu N``, the CPU a lone lockstep run pins
+the tick to (``realtime.lockstep_cpus``)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import sys
 from firmware_emulator.serve import serve
 from roburoc_driver.errors import ConfigError, RoburocError
 from roburoc_driver.protocol.clock import CLOCKS
+from roburoc_driver.realtime import TICK_CPU_OPTION
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -21,6 +23,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--log", dest="log_path", default=None)
     ap.add_argument("--fault", dest="faults", action="append", default=[])
     ap.add_argument("--live", dest="live_port", type=int, default=None)
+    ap.add_argument(TICK_CPU_OPTION, dest="tick_cpu", type=int, default=None)
     a = ap.parse_args(argv)
     try:
         serve(
@@ -31,6 +34,7 @@ def main(argv: list[str] | None = None) -> int:
             a.log_path,
             tuple(a.faults),
             live_port=a.live_port,
+            tick_cpu=a.tick_cpu,
         )
     except ConfigError as exc:
         print(f"Error: {exc}", file=sys.stderr)

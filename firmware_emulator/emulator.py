@@ -52,7 +52,7 @@ from roburoc_driver.model.terrain import Scene
 from roburoc_driver.protocol.clock import Clock
 from roburoc_driver.protocol.nmt import COB_HEARTBEAT, COB_SYNC, NODE_ID_MASK
 from roburoc_driver.protocol.nodes import NODES, resolve_node
-from roburoc_driver.realtime import thread_policies, tick_trace
+from roburoc_driver.realtime import pin_this_thread, thread_policies, tick_trace
 from roburoc_driver.spec import parse_spec
 
 log = logging.getLogger(__name__)
@@ -131,8 +131,12 @@ class Emulator:
         log_path: str | None = None,
         faults: tuple[Fault | FrameFault, ...] = (),
         live: Sink | None = None,
+        tick_cpu: int | None = None,
     ) -> None:
         self.params, self.scene, self.spec = params, scene, bus
+        # lockstep: the CPU the tick's thread is pinned to on its first SYNC (realtime.py,
+        # lockstep_cpus); None: wherever the scheduler puts it
+        self.tick_cpu = tick_cpu if Clock(clock) is Clock.LOCKSTEP else None
         self.clock = Clock(clock)
         self.frame_faults = tuple(f for f in faults if isinstance(f, FrameFault))
         check_clock(self.frame_faults, clock)
@@ -331,6 +335,9 @@ class Emulator:
         the physics one SYNC period, all on the thread that delivered the SYNC."""
         if self._stop.is_set():
             return
+        if self.tick_cpu is not None:  # whichever thread delivers SYNCs runs the ticks
+            pin_this_thread(self.tick_cpu)
+            self.tick_cpu = None
         try:
             with self._tick_lock:
                 split, world = self.split, self.world

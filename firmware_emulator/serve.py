@@ -29,11 +29,13 @@ def serve(
     faults: tuple[str, ...],
     say: Callable[[str], None] = print,
     live_port: int | None = None,
+    tick_cpu: int | None = None,
 ) -> None:
     """Start the nodes, say ``READY: ...``, run until a signal, stop cleanly.
 
     Raises :class:`RoburocError` for bad options and when an emulator thread failed.
-    ``live_port``: serve the ground truth on a Foxglove WebSocket server (0: a free port)."""
+    ``live_port``: serve the ground truth on a Foxglove WebSocket server (0: a free port).
+    ``tick_cpu``: lockstep, the CPU the tick runs on (``realtime.lockstep_cpus``)."""
     params = load_params(params_file)
     sc = parse_scene(scene, params.physics.ground_mu)
     spec = resolve_bus_spec(bus)
@@ -41,7 +43,7 @@ def serve(
     live = LiveServer(live_port, "roburoc-emulator") if live_port is not None else None
     if live is not None:
         say(f"live: ground truth on {live.url} (Foxglove: open connection, Foxglove WebSocket)")
-    em = Emulator(params, sc, spec, clock, log_path, fault_list, live)
+    em = Emulator(params, sc, spec, clock, log_path, fault_list, live, tick_cpu)
 
     def on_signal(signum: int, frame: object) -> None:
         em._stop.set()

@@ -20,6 +20,7 @@ import os
 import threading
 import time
 from array import array
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
@@ -161,3 +162,55 @@ def thread_policies(pid: int | None = None) -> list[tuple[int, str, str, int]]:
             policy = policies.get(os.sched_getscheduler(tid), "other")
             out.append((tid, names.get(tid, ""), policy, os.sched_getparam(tid).sched_priority))
     return out
+
+
+# --- a lone lockstep run: the emulator's tick and the driver on CPUs of their own -----------
+TICK_CPU_OPTION = "--tick-cpu"  # the emulator child's option: the CPU its lockstep tick runs on
+
+
+def lockstep_cpus() -> tuple[int, frozenset[int]] | None:
+    """Where a lockstep run that has the machine to itself puts its two sides: the emulator's
+    tick thread on the last CPU this process may use, the driver on the others; None with
+    fewer than two (or no affinity API).
+
+    Each side then wakes the other on another CPU: left to the scheduler, the driver's
+    receive thread, woken by the emulator's answer, often ran on the emulator's CPU and
+    held up its physics (the tick's time beyond the emulator's own CPU: 0.24 -> 0.18 ms on
+    two cores, ``docs/architecture.md``).  Parallel trials (sweeps) must not all pin one
+    CPU: only ``roburoc sim`` and ``bench loop`` ask for this."""
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return None
+    if len(cpus) < 2:
+        return None
+    return cpus[-1], frozenset(cpus[:-1])
+
+
+@contextlib.contextmanager
+def on_cpus(cpus: frozenset[int] | None) -> Iterator[None]:
+    """The calling thread, and the threads it starts meanwhile, on ``cpus`` (None: as it
+    is); its own affinity as before afterwards."""
+    if not cpus:
+        yield
+        return
+    try:
+        before = os.sched_getaffinity(0)
+        os.sched_setaffinity(0, cpus)
+    except (AttributeError, OSError):
+        yield  # not allowed here: the run goes on unpinned
+        return
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, before)
+
+
+def pin_this_thread(cpu: int) -> bool:
+    """The calling thread alone on ``cpu`` (Linux applies the affinity to the thread)."""
+    try:
+        os.sched_setaffinity(0, {cpu})
+    except (AttributeError, OSError, ValueError):
+        return False
+    return True

@@ -29,11 +29,11 @@ from roburoc_driver.bench.probe import MachineProbe, above
 from roburoc_driver.bench.soak import machine_totals
 from roburoc_driver.bus import BusSpec
 from roburoc_driver.experiments.emulator_child import EmulatorProcess
-from roburoc_driver.experiments.simrun import choose_bus
+from roburoc_driver.experiments.simrun import choose_bus, pinning
 from roburoc_driver.loop import RunConfig, RunResult, run_driver
 from roburoc_driver.model.params import Params
 from roburoc_driver.planning.paths import parse_path
-from roburoc_driver.realtime import TRACE_ENV
+from roburoc_driver.realtime import TRACE_ENV, on_cpus
 
 from .trace import analyze_trace
 
@@ -92,8 +92,9 @@ def _run(
     args += ["--log", str(d / "emulator.mcap")]
     if params_file:
         args += ["--params", params_file]
-    emu = EmulatorProcess(args)
-    with emu:
+    extra, driver_cpus = pinning(cfg.clock, alone=True)  # the rows run one at a time
+    emu = EmulatorProcess(args + extra)
+    with emu, on_cpus(driver_cpus):
         result = run_driver(params, bus, cfg, str(d / "driver.mcap"), progress=lambda m: None)
     return result, _emulator_split(emu) if cfg.clock == "lockstep" else {}
 

@@ -19,6 +19,8 @@ from roburoc_driver.experiments.truth import load_truth, tracking_metrics
 from roburoc_driver.logs.live import LiveServer
 from roburoc_driver.loop import RunConfig, RunResult, run_driver
 from roburoc_driver.model.params import Params
+from roburoc_driver.protocol.clock import Clock
+from roburoc_driver.realtime import TICK_CPU_OPTION, lockstep_cpus, on_cpus
 
 
 @dataclass(frozen=True)
@@ -30,6 +32,16 @@ class SimSetup:
     bus: BusSpec
     run_dir: FsPath
     live: int | None = None  # --live PORT: the driver on PORT, ground truth on PORT + 1
+    alone: bool = False  # the only run on the machine: lockstep pins its two sides (pinning)
+
+
+def pinning(clock: str, alone: bool) -> tuple[list[str], frozenset[int] | None]:
+    """The emulator child's extra options and the driver's CPUs for a lockstep run that has
+    the machine to itself (``realtime.lockstep_cpus``); nothing otherwise."""
+    split = lockstep_cpus() if alone and Clock(clock) is Clock.LOCKSTEP else None
+    if split is None:
+        return [], None
+    return [TICK_CPU_OPTION, str(split[0])], split[1]
 
 
 def choose_bus(text: str | None) -> BusSpec:
@@ -87,6 +99,8 @@ def simulate(
         args += ["--params", setup.params_file]
     for f in faults:
         args += ["--fault", f]
+    extra, driver_cpus = pinning(setup.cfg.clock, setup.alone)
+    args += extra
     server = None
     try:
         if setup.live is not None:
@@ -94,7 +108,7 @@ def simulate(
             truth_port = free_port() if setup.live == 0 else setup.live + 1
             args += ["--live", str(truth_port)]
             progress(f"live: driver {server.url}, ground truth ws://127.0.0.1:{truth_port}")
-        with EmulatorProcess(args) as emu:
+        with EmulatorProcess(args) as emu, on_cpus(driver_cpus):
             progress(f"emulator started (pid {emu.proc.pid}) on {setup.bus}")
             result = run_driver(
                 setup.params, setup.bus, setup.cfg, str(d / "driver.mcap"), progress, server
