@@ -2,8 +2,10 @@
 own tuples, cheap), :func:`truth_state` turns that into the :class:`TruthState` record.
 
 The second half is plain Python on the sample alone, so lockstep runs it in the truth writer
-process (``truth_writer.py``) instead of on the tick's thread: the contact totals and the
-record's tuples, ~45 us a sample, leave the critical path.  Either way the record is the
+process (``truth_writer.py``) instead of on the tick's thread: the contact totals, each
+wheel's ground/face split and slip power (``tyre.wheel_contacts``, from the wheels' link
+states the sample carries) and the record's tuples leave the critical path (~60 us a
+sample).  Either way the record is the
 same, float for float (``World.truth`` is ``truth_state(truth_sample())``).
 """
 
@@ -15,6 +17,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from firmware_emulator.physics.tyre import wheel_contacts
 from roburoc_driver.logs.truth import Contact, TruthState
 
 
@@ -33,9 +36,7 @@ class TruthSample(NamedTuple):
     points: Sequence[Any]  # getContactPoints(bodyA=robot)
     wheel_links: tuple[int, ...]
     ground_ids: tuple[int, ...]
-    # per wheel: ground normal, ground tangential, face normal, face tangential, slip power
-    tyres: Sequence[tuple[float, float, float, float, float]]
-    wheel_velocities: Sequence[Sequence[float]]  # wheel-centre (vx, vy, vz) per wheel
+    wheel_states: Sequence[Any]  # getLinkStates(wheels, computeLinkVelocity=1)
     slip_ratios: Sequence[float]
     mu: Sequence[float | None]
 
@@ -76,9 +77,17 @@ def truth_state(s: TruthSample) -> TruthState:
     vx, vy, _ = s.velocity
     u = vx * math.cos(yaw) + vy * math.sin(yaw)
     totals = contact_totals(s.points, s.wheel_links, s.ground_ids)
+    split = wheel_contacts(None, -1, s.wheel_links, s.ground_ids, s.wheel_states, s.points)
     contacts = (
-        Contact(total.normal_N, total.tangential_N, gn, gt, fn, ft)
-        for total, (gn, gt, fn, ft, _) in zip(totals, s.tyres, strict=True)
+        Contact(
+            total.normal_N,
+            total.tangential_N,
+            w.ground_normal,
+            w.ground_tangential,
+            w.face_normal,
+            w.face_tangential,
+        )
+        for total, w in zip(totals, split, strict=True)
     )
     q = s.joints
     return TruthState(
@@ -98,8 +107,8 @@ def truth_state(s: TruthSample) -> TruthState:
         coupling_torque=s.coupling_torque,
         roll_joints=(q[2], q[3]),
         contacts=tuple(contacts),
-        wheel_velocities=tuple(float(v) for vel in s.wheel_velocities for v in vel),
+        wheel_velocities=tuple(float(v) for st in s.wheel_states for v in st[6]),
         slip_ratios=tuple(s.slip_ratios),
         mu_available=tuple(float(m) if m is not None else 0.0 for m in s.mu),
-        slip_power=tuple(w[4] for w in s.tyres),
+        slip_power=tuple(w.slip_power for w in split),
     )

@@ -31,13 +31,7 @@ from firmware_emulator.physics.truth_sample import (
     contact_totals,
     truth_state,
 )
-from firmware_emulator.physics.tyre import (
-    SlipTyres,
-    WheelContact,
-    main_normals,
-    tyre_dynamics,
-    wheel_contacts,
-)
+from firmware_emulator.physics.tyre import SlipTyres, main_normals, tyre_dynamics
 from roburoc_driver.logs.truth import Contact, TruthState
 from roburoc_driver.model.params import Params
 from roburoc_driver.model.ranger import ranger_offset
@@ -301,29 +295,22 @@ class World:
             "states", lambda: c.getLinkStates(self.robot, joints, computeLinkVelocity=1)
         )
 
-    def _measured_tyres(self) -> list[WheelContact]:
-        """The wheels' contacts split by ground and face, with the slip measured (once per
-        physics state)."""
+    def _measure_slip(self) -> None:
+        """Each wheel's slip on this physics state (once: the truth and the next step's
+        friction update both read it), from its main contact's normal; the contact totals
+        and splits the truth also reports are made from the same reads in
+        :func:`truth_state`, in the writer process in lockstep."""
 
-        def measure() -> list[WheelContact]:
-            c, states = self.client, self._wheel_states()
-            points = self._contact_points()
-            split = wheel_contacts(
-                c, self.robot, self.wheel_joints, self.ground_ids, states, points
-            )
-            return self.tyres.measure(split, states)
+        def measure() -> bool:
+            normals = main_normals(self._wheel_links, self._grounds, self._contact_points())
+            self.tyres.measure_slip(normals, self._wheel_states())
+            return True
 
-        return self._once("tyres", measure)
+        self._once("slip", measure)
 
     def _update_friction(self) -> None:
         if self.tyre_model == "slip":
-            # The full split when the truth read it on this state, else the main normals
-            # alone (the same slip: the truth reads every truth_decimation-th state only).
-            hit = self._cache.get("tyres")
-            if hit is None or hit[0] != self._epoch:
-                points = self._contact_points()
-                normals = main_normals(self._wheel_links, self._grounds, points)
-                self.tyres.measure_slip(normals, self._wheel_states())
+            self._measure_slip()
             self.tyres.update(self.scene.mu_at, measured=True)
             return
         for i, link in enumerate(self.wheel_joints):
@@ -438,8 +425,8 @@ class World:
         lockstep turns it into the record in the truth writer process)."""
         c, robot, t = self.client, self.robot, self.tyres
         pos, orn = c.getBasePositionAndOrientation(robot)
-        states = self._wheel_states()
-        split = self._measured_tyres()  # measuring sets the slip read below
+        if self.tyre_model == "slip":
+            self._measure_slip()  # sets the slip read below
         mu = t.mu if self.tyre_model == "slip" else self._wheel_mu
         return TruthSample(
             self.t,
@@ -454,17 +441,7 @@ class World:
             self._contact_points(),
             self._wheel_links,
             self._grounds,
-            [
-                (
-                    w.ground_normal,
-                    w.ground_tangential,
-                    w.face_normal,
-                    w.face_tangential,
-                    w.slip_power,
-                )
-                for w in split
-            ],
-            [st[6] for st in states],
+            self._wheel_states(),
             tuple(t.kappa),
             tuple(mu),
         )

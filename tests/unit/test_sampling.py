@@ -90,4 +90,9 @@ def test_the_world_reads_link_poses_again_after_the_rangers_forward_kinematics(w
     fresh = c.getLinkStates(world.robot, world.wheel_joints, computeLinkVelocity=1)
     assert world._wheel_states() == fresh
     split = wheel_contacts(c, world.robot, world.wheel_joints, world.ground_ids, fresh)
-    assert world._measured_tyres() == split
+    truth = world.truth()  # the same reads as a fresh query: the same record, bit for bit
+    assert [(w.ground_normal_N, w.face_normal_N) for w in truth.contacts] == [
+        (w.ground_normal, w.face_normal) for w in split
+    ]
+    assert truth.slip_power == tuple(w.slip_power for w in split)
+    assert truth.wheel_velocities == tuple(v for st in fresh for v in st[6])
