@@ -254,6 +254,8 @@ class Loop:
         self.answered = on_answer is not None
         if on_answer is not None:
             on_answer.append(devices.on_answer)
+        master.network.on_lost.append(devices.on_lost)
+        self.lockstep = Clock(cfg.clock) is Clock.LOCKSTEP
         self._syncs = 0  # SYNCs sent by the loop
         # Lockstep writes a tick's log after the next SYNC is out, while the emulator answers
         # it (its physics runs meanwhile anyway), not before: off the path SYNC -> answer ->
@@ -395,6 +397,12 @@ class Loop:
             self._mark("start", slot.start)
             tick, missing, wait_ms = self._read(k, slot, last_n)
             last_n = n
+            lost = self.master.network.lost
+            if lost and self.lockstep and state.stop_reason is None:
+                # lockstep judges heartbeats in simulated time, which stopped with the bus
+                text = f"the bus to the emulator was lost ({lost}); every node is silent"
+                state, ev = self.cycle.stop_now(state, tick.t, "bus", text)
+                self._report((ev,))
             t_cycle = time.perf_counter()
             state, out = self.cycle.step(state, tick)
             self._report(out.events)

@@ -159,6 +159,7 @@ class _TappedNetwork(canopen.Network):
         self._link = bus if isinstance(bus, BatchBus) else None  # frames go as tuples
 
         self.lost: str | None = None  # why the bus went away (emulator killed, link down)
+        self.on_lost: list[Callable[[], None]] = []  # called once, on the first failure
 
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
         data = bytes(data)
@@ -177,10 +178,14 @@ class _TappedNetwork(canopen.Network):
     def bus_lost(self, exc: BaseException) -> None:
         """First failure of the link, either direction: recorded, never raised into the
         loop (the heartbeat supervision names the nodes gone silent and stops safely)."""
-        if self.lost is None:
+        first = self.lost is None
+        if first:
             self.lost = f"{type(exc).__name__}: {exc}"
         if self.notifier is not None:
             self.notifier._stopped = True  # a dead link would make recv fail in a spin
+        if first:
+            for cb in self.on_lost:
+                cb()
 
 
 @dataclass

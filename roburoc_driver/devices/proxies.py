@@ -93,6 +93,7 @@ class Devices:
         self._received: set[int] = set()
         self._arrived = threading.Condition(self._lock)
         self._answers = 0  # SYNCs the emulator said it answered in full (batched link)
+        self._lost = False  # the bus went away: nothing more will come, waits end at once
         # The waiting loop's condition: a frame wakes the loop only when it completes it
         # (a wake-up per frame is a thread switch and a GIL hand-over each, 16 a tick).
         self._ready: Callable[[], bool] | None = None
@@ -115,6 +116,12 @@ class Devices:
             if self._ready is not None and self._ready():
                 self._arrived.notify_all()
 
+    def on_lost(self) -> None:
+        """Bus thread: the bus is gone (``Network.bus_lost``)."""
+        with self._arrived:
+            self._lost = True
+            self._arrived.notify_all()
+
     def on_answer(self) -> None:
         """Bus thread: the emulator has sent everything it answers one more SYNC with."""
         with self._arrived:
@@ -127,6 +134,8 @@ class Devices:
         (or at the timeout) are returned."""
 
         def done() -> bool:
+            if self._lost:
+                return True
             return nodes <= self._received or (answers is not None and self._answers >= answers)
 
         with self._arrived:

@@ -87,6 +87,45 @@ def test_sigkilled_emulator_is_a_safe_stop_exit_3_naming_the_silent_nodes(tmp_pa
     assert 0 < (stop_ns - t_kill) / 1e6 <= 300 + 10 + 20
 
 
+def test_sigkilled_lockstep_emulator_is_a_safe_stop_within_a_second(tmp_path):
+    """Lockstep judges heartbeats in simulated time, which stops with the emulator: the lost
+    link itself must end the wait for its answer and stop the run (it took ~9 minutes of
+    10 s answer timeouts before)."""
+    spec = BusSpec("remote", f"ws://127.0.0.1:{free_port()}")
+    emu = EmulatorProcess(["--bus", str(spec), "--clock", "lockstep"]).start()
+    log = tmp_path / "driver.mcap"
+    drv = _cli(
+        "drive",
+        "--bus",
+        str(spec),
+        "--clock",
+        "lockstep",
+        "--path",
+        "line:length=100",
+        "--log",
+        str(log),
+    )
+    try:
+        for line in drv.stdout:
+            if line.startswith("drives enabled"):
+                break
+        time.sleep(0.5)
+        t_kill = time.monotonic()
+        os.kill(emu.proc.pid, signal.SIGKILL)
+        out, err = drv.communicate(timeout=20)
+        waited = time.monotonic() - t_kill
+    finally:
+        drv.kill()
+        emu.stop()
+    assert drv.returncode == 3, err
+    assert "Traceback" not in err and "internal error" not in err
+    assert "SAFE STOP" in out and "bus" in out.lower()
+    assert waited < 2.0
+    res = LogReadResult()
+    kinds = [m["kind"] for _, _, m in read_messages(log, {"/driver/events"}, res)]
+    assert not res.truncated and "safe-stop" in kinds
+
+
 # Loss in realtime: in lockstep each missing TPDO costs its 0.2 s wait, a slow test.
 @pytest.mark.parametrize(
     ("fault", "clock"), [("drop:p=0.01", "realtime"), ("duplicate:p=0.05", "lockstep")]
