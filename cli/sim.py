@@ -31,7 +31,8 @@ SIM_PATH = "line:length=8"
     type=click.Choice(CLOCKS),
     default="realtime",
     show_default=True,
-    help="realtime: hardware-like timing. lockstep: deterministic, fast.",
+    help="realtime: hardware-like timing. lockstep: deterministic, fast (the emulator's tick "
+    "on the last CPU, the driver on the others, when there are two or more).",
 )
 @click.option(
     "--bus",

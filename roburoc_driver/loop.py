@@ -254,7 +254,6 @@ class Loop:
         self.answered = on_answer is not None
         if on_answer is not None:
             on_answer.append(devices.on_answer)
-        master.network.on_lost.append(devices.on_lost)
         self.lockstep = Clock(cfg.clock) is Clock.LOCKSTEP
         self._syncs = 0  # SYNCs sent by the loop
         # Lockstep writes a tick's log after the next SYNC is out, while the emulator answers
@@ -501,6 +500,7 @@ def run_driver(
         rt.leave()
         raise
     devices = Devices()
+    master.network.on_lost.append(devices.on_lost)  # a lost bus ends the wait for TPDOs
     for cob in devices.tpdo_cob_ids:
         master.network.subscribe(
             cob, lambda can_id, data, ts: devices.on_frame(can_id, bytes(data))
