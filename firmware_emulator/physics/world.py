@@ -425,8 +425,7 @@ class World:
         lockstep turns it into the record in the truth writer process)."""
         c, robot, t = self.client, self.robot, self.tyres
         pos, orn = c.getBasePositionAndOrientation(robot)
-        if self.tyre_model == "slip":
-            self._measure_slip()  # sets the slip read below
+        self._measure_slip()  # sets the slip read below (reported whatever the tyre model)
         mu = t.mu if self.tyre_model == "slip" else self._wheel_mu
         return TruthSample(
             self.t,

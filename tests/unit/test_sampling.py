@@ -96,3 +96,21 @@ def test_the_world_reads_link_poses_again_after_the_rangers_forward_kinematics(w
     ]
     assert truth.slip_power == tuple(w.slip_power for w in split)
     assert truth.wheel_velocities == tuple(v for st in fresh for v in st[6])
+
+
+@pytest.mark.parametrize("tyre", ["slip", "coulomb"])
+def test_the_truth_reports_the_slip_of_its_own_state_whatever_the_tyre_model(tyre):
+    """The slip is read once per state for the friction update (slip tyres only) and the
+    truth (both models): a fresh measurement of the same state gives the same ratios."""
+    w = World(load_params(), parse_scene(f"step:height=0.1,tyre={tyre}"))
+    w.settle()
+    _drive(w, 60.0)
+    for _ in range(150):
+        w.step()
+    truth = w.truth()
+    fresh = w.tyres
+    fresh.kappa = [0.0] * 6
+    fresh.measure()  # its own queries of this state
+    assert truth.slip_ratios == tuple(fresh.kappa)
+    assert any(abs(k) > 1e-3 for k in truth.slip_ratios)  # driving: the wheels slip
+    w.close()
