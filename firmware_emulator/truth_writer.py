@@ -21,7 +21,8 @@ The child runs at SCHED_IDLE (nice 19 where there is none) and gets small batche
 (:data:`PROCESS_BATCH`): on two cores its work then fills the gaps the emulator and the
 driver leave instead of taking a core for ~5 ms every 20 ticks (50 records at ~100 us),
 which left the driver and the emulator one core between them for those ticks (the
-lockstep tick's time outside the emulator's own CPU: 0.43 -> 0.29 ms, ``bench loop``).
+lockstep tick's time outside the emulator's own CPU: 0.43 -> 0.29 ms, docs/architecture.md,
+"Fifth look").
 The pipe is widened to hold that backlog (:data:`PIPE_BYTES`, ~2 s of truth)."""
 
 from __future__ import annotations
