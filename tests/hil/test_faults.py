@@ -59,22 +59,34 @@ def test_every_node_type_silenced_is_a_safe_stop_naming_it(node, start_emulator,
     assert not result.completed
 
 
-def test_sigkilled_emulator_is_a_safe_stop_exit_3_naming_the_silent_nodes(tmp_path):
+def _kill_emulator_mid_run(clock: str, log, after_s: float, timeout: float):
+    """`roburoc drive` against an emulator child that is SIGKILLed ``after_s`` after the
+    drives are enabled: (the driver's process, its stdout, its stderr, the kill's
+    ``time.time_ns()``, the wall s from the kill to the driver's exit)."""
     spec = BusSpec("remote", f"ws://127.0.0.1:{free_port()}")
-    emu = EmulatorProcess(["--bus", str(spec), "--clock", "realtime"]).start()
-    log = tmp_path / "driver.mcap"
-    drv = _cli("drive", "--bus", str(spec), "--path", "line:length=100", "--log", str(log))
+    emu = EmulatorProcess(["--bus", str(spec), "--clock", clock]).start()
+    drv = _cli(
+        "drive", "--bus", str(spec), "--clock", clock, "--path", "line:length=100",
+        "--log", str(log),
+    )  # fmt: skip
     try:
         for line in drv.stdout:
             if line.startswith("drives enabled"):
                 break
-        time.sleep(1.0)
-        t_kill = time.time_ns()
+        time.sleep(after_s)
+        t_kill, t0 = time.time_ns(), time.monotonic()
         os.kill(emu.proc.pid, signal.SIGKILL)
-        out, err = drv.communicate(timeout=10)
+        out, err = drv.communicate(timeout=timeout)
+        waited = time.monotonic() - t0
     finally:
         drv.kill()
         emu.stop()
+    return drv, out, err, t_kill, waited
+
+
+def test_sigkilled_emulator_is_a_safe_stop_exit_3_naming_the_silent_nodes(tmp_path):
+    log = tmp_path / "driver.mcap"
+    drv, out, err, t_kill, _ = _kill_emulator_mid_run("realtime", log, 1.0, timeout=10)
     assert drv.returncode == 3, err
     assert "Traceback" not in err and "internal error" not in err
     assert "16 nodes are silent" in out and "gnss" in out
@@ -91,32 +103,8 @@ def test_sigkilled_lockstep_emulator_is_a_safe_stop_within_a_second(tmp_path):
     """Lockstep judges heartbeats in simulated time, which stops with the emulator: the lost
     link itself must end the wait for its answer and stop the run (it took ~9 minutes of
     10 s answer timeouts before)."""
-    spec = BusSpec("remote", f"ws://127.0.0.1:{free_port()}")
-    emu = EmulatorProcess(["--bus", str(spec), "--clock", "lockstep"]).start()
     log = tmp_path / "driver.mcap"
-    drv = _cli(
-        "drive",
-        "--bus",
-        str(spec),
-        "--clock",
-        "lockstep",
-        "--path",
-        "line:length=100",
-        "--log",
-        str(log),
-    )
-    try:
-        for line in drv.stdout:
-            if line.startswith("drives enabled"):
-                break
-        time.sleep(0.5)
-        t_kill = time.monotonic()
-        os.kill(emu.proc.pid, signal.SIGKILL)
-        out, err = drv.communicate(timeout=20)
-        waited = time.monotonic() - t_kill
-    finally:
-        drv.kill()
-        emu.stop()
+    drv, out, err, _, waited = _kill_emulator_mid_run("lockstep", log, 0.5, timeout=20)
     assert drv.returncode == 3, err
     assert "Traceback" not in err and "internal error" not in err
     assert "SAFE STOP" in out and "bus" in out.lower()
