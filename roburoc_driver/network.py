@@ -299,8 +299,13 @@ class Master:
         effect on other buses."""
         link_batch = getattr(self.network.bus, "batch", None)
         if link_batch is not None:
-            with link_batch():
-                yield
+            try:
+                with link_batch():
+                    yield
+            except (OSError, can.CanError) as exc:
+                # the batch leaves on exit, outside send_message's guard (the body's sends
+                # never raise): a link that died meanwhile is a lost bus, as there
+                self.network.bus_lost(exc)
             return
         sock = getattr(self.network.bus, "socket", None)
         cork = isinstance(sock, socket.socket) and hasattr(socket, "TCP_CORK")

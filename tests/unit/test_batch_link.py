@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 import threading
 
 import can
@@ -80,3 +81,30 @@ def test_a_realtime_hub_counts_what_a_slow_client_could_not_take(how):
     finally:
         client.shutdown()
         hub.shutdown()
+
+
+def test_a_batch_that_meets_a_dead_link_on_leaving_is_a_lost_bus_not_an_error():
+    """CI caught it: the emulator SIGKILLed between a tick's sends and their batch leaving
+    made the driver's ``drive`` end in an internal BrokenPipeError instead of a safe stop."""
+    from roburoc_driver.bus import BatchBus, LinkSocket
+    from roburoc_driver.model.params import load_params
+    from roburoc_driver.network import Master
+
+    server = socket.create_server(("127.0.0.1", 0))
+    ours = socket.create_connection(server.getsockname())
+    peer, _ = server.accept()
+    master = Master(BatchBus(LinkSocket(ours), "test"), load_params())
+    calls: list[str | None] = []
+    master.network.on_lost.append(lambda: calls.append(master.network.lost))
+    try:
+        ours.shutdown(socket.SHUT_WR)  # our sends now fail (EPIPE), our reads still wait
+        with master.batch():
+            master.send_sync(1)
+        assert calls and calls[0].startswith("BrokenPipeError"), calls
+        with master.batch():  # a lost bus: later ticks' sends go nowhere, quietly
+            master.send_sync(2)
+        assert len(calls) == 1
+    finally:
+        master.close()
+        peer.close()
+        server.close()
