@@ -300,3 +300,55 @@ class BatchBus(can.BusABC):
             return
         self.link.close()
         super().shutdown()
+
+
+class LinkReader:
+    """What ``can.Notifier`` does for a :class:`BatchBus`, without a ``can.Message`` per
+    frame: each message's frames go to ``deliver`` as the link's tuples, with one receive
+    time, then (an ANSWER message) the bus's ``on_answer`` callbacks run.  A lockstep tick
+    brings ~20 frames; the message objects and the notifier's dispatch cost ~4 us a frame on
+    the driver's CPU, which the emulator's truth writer shares.
+
+    Duck-types the parts of ``can.Notifier`` canopen uses: ``exception`` (raised by
+    ``Network.check``), ``stop``; ``_stopped`` ends the loop, as on a notifier."""
+
+    def __init__(
+        self,
+        bus: BatchBus,
+        deliver: Callable[[list[Frame], float], None],
+        on_error: Callable[[BaseException], None],
+        timeout: float = 0.5,
+    ) -> None:
+        self.bus = bus
+        self.exception: BaseException | None = None
+        self._stopped = False
+        self._deliver, self._on_error, self._timeout = deliver, on_error, timeout
+        self._thread = threading.Thread(
+            target=self._run, name=f"link reader for {bus.channel}", daemon=True
+        )
+        self._thread.start()
+
+    def _run(self) -> None:
+        bus, link = self.bus, self.bus.link
+        while not self._stopped:
+            try:
+                got = link.read(self._timeout)
+            except (ConnectionError, OSError, ProtocolError) as exc:
+                if self._stopped:
+                    return  # closed under us by stop()
+                self.exception = can.CanOperationError(f"batched link: {exc}")
+                self._on_error(self.exception)
+                return
+            if got is None:
+                continue
+            frames, answer = got
+            if frames:
+                self._deliver(frames, time.time())
+            if answer:
+                for cb in bus.on_answer:
+                    cb()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        self._stopped = True
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout)

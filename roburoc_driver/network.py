@@ -20,9 +20,10 @@ import canopen
 from canopen.network import MessageListener
 from canopen.sdo.exceptions import SdoCommunicationError, SdoError
 
-from roburoc_driver.bus import BatchBus
+from roburoc_driver.bus import BatchBus, LinkReader
 from roburoc_driver.errors import NetworkError
 from roburoc_driver.model.params import Params
+from roburoc_driver.protocol.batch import Frame
 from roburoc_driver.protocol.nmt import (
     COB_EMCY,
     COB_HEARTBEAT,
@@ -62,6 +63,10 @@ class FrameTap(can.Listener):
 
     def on_message_received(self, msg: can.Message) -> None:
         self._record("rx", msg.arbitration_id, bytes(msg.data), msg.timestamp or time.time())
+
+    def on_rx(self, can_id: int, data: bytes, t: float) -> None:
+        """A received frame as the batched link carries it (``bus.LinkReader``)."""
+        self._record("rx", can_id, data, t)
 
     def on_tx(self, can_id: int, data: bytes) -> None:
         self._record("tx", can_id, data, time.time())
@@ -121,20 +126,26 @@ class FrameCheck(MessageListener):
             c[key if key in c or len(c) < MAX_KEYS else "other"] += 1
 
     def on_message_received(self, msg: can.Message) -> None:
-        can_id = msg.arbitration_id
         if msg.is_error_frame:
             self.error_frames += 1
-        elif msg.is_extended_id:
+            return
+        self.on_frame(
+            msg.arbitration_id, msg.data, msg.is_extended_id, msg.is_remote_frame, msg.timestamp
+        )
+
+    def on_frame(self, can_id: int, data: bytes, ext: bool, rtr: bool, t: float) -> None:
+        """A frame as the batched link carries it (``bus.LinkReader``; no error frames)."""
+        if ext:
             self._count("extended", f"0x{can_id:08X}")
-        elif msg.is_remote_frame:
+        elif rtr:
             self._count("remote", f"0x{can_id:03X}")
         elif can_id not in self.lengths:
             self._count("unused_ids", f"0x{can_id:03X}")
-        elif len(msg.data) not in self.lengths[can_id]:
+        elif len(data) not in self.lengths[can_id]:
             self._count("bad_length", f"0x{can_id:03X}")
         else:
             try:
-                self.network.notify(can_id, msg.data, msg.timestamp)
+                self.network.notify(can_id, data, t)
             except Exception:  # a subscriber's bug must not stop the bus thread
                 self.handler_errors += 1
 
@@ -228,7 +239,17 @@ class Master:
         self.tolerance = 1.0  # heartbeat limits x this (lockstep: see Master.for_lockstep)
         # Last: from here the bus thread runs the handlers above, which read the state set.
         self.tap.on_link_error = self.network.bus_lost
-        self.network.notifier = can.Notifier(bus, self.network.listeners, 0.5)
+        if isinstance(bus, BatchBus):  # frames as tuples: no can.Message per frame
+            self.network.notifier = LinkReader(bus, self._deliver, self.tap.on_error)
+        else:
+            self.network.notifier = can.Notifier(bus, self.network.listeners, 0.5)
+
+    def _deliver(self, frames: list[Frame], t: float) -> None:
+        """The bus thread: a batched-link message's frames through the listeners, in order."""
+        tap, check = self.tap, self.check
+        for can_id, data, ext, rtr in frames:
+            tap.on_rx(can_id, data, t)
+            check.on_frame(can_id, data, ext, rtr, t)
 
     @property
     def heartbeat_limit_ms(self) -> int:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import socket
 import threading
+import time
 
 import can
 import pytest
@@ -83,9 +84,8 @@ def test_a_realtime_hub_counts_what_a_slow_client_could_not_take(how):
         hub.shutdown()
 
 
-def test_a_batch_that_meets_a_dead_link_on_leaving_is_a_lost_bus_not_an_error():
-    """CI caught it: the emulator SIGKILLed between a tick's sends and their batch leaving
-    made the driver's ``drive`` end in an internal BrokenPipeError instead of a safe stop."""
+def _master_on_link():
+    """A Master on a batched link over loopback TCP, and the peer's end of it."""
     from roburoc_driver.bus import BatchBus, LinkSocket
     from roburoc_driver.model.params import load_params
     from roburoc_driver.network import Master
@@ -93,7 +93,41 @@ def test_a_batch_that_meets_a_dead_link_on_leaving_is_a_lost_bus_not_an_error():
     server = socket.create_server(("127.0.0.1", 0))
     ours = socket.create_connection(server.getsockname())
     peer, _ = server.accept()
-    master = Master(BatchBus(LinkSocket(ours), "test"), load_params())
+    server.close()
+    return Master(BatchBus(LinkSocket(ours), "test"), load_params()), ours, peer
+
+
+def test_the_link_reader_hands_each_frame_on_in_order_then_says_the_answer_is_in():
+    master, _, peer = _master_on_link()
+    seen: list[tuple[str, int]] = []
+    done = threading.Event()
+    master.tap.sinks.append(lambda d, can_id, data, t: seen.append((d, can_id)))
+    master.network.bus.on_answer.append(lambda: (seen.append(("answer", 0)), done.set()))
+    heartbeats: list[bytes] = []
+    master.network.subscribe(0x701, lambda can_id, data, t: heartbeats.append(bytes(data)))
+    try:
+        frames = [(0x701, bytes([5]), False, False), (0x181, bytes(8), False, False)]
+        frames += [(0x1ABCDEF, bytes(2), True, False)]  # extended: counted, not delivered
+        peer.sendall(encode_batch(frames, answer=True))
+        assert done.wait(5.0)
+        assert seen == [("rx", 0x701), ("rx", 0x181), ("rx", 0x1ABCDEF), ("answer", 0)]
+        assert heartbeats == [bytes([5])]
+        assert master.check.counts["extended"] == {"0x01ABCDEF": 1}
+        assert master.network.lost is None
+        peer.close()  # the emulator gone: the reader's failure is a lost bus
+        deadline = time.monotonic() + 5.0
+        while master.network.lost is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert master.network.lost is not None and "closed by the peer" in master.network.lost
+    finally:
+        master.close()
+        peer.close()
+
+
+def test_a_batch_that_meets_a_dead_link_on_leaving_is_a_lost_bus_not_an_error():
+    """CI caught it: the emulator SIGKILLed between a tick's sends and their batch leaving
+    made the driver's ``drive`` end in an internal BrokenPipeError instead of a safe stop."""
+    master, ours, peer = _master_on_link()
     calls: list[str | None] = []
     master.network.on_lost.append(lambda: calls.append(master.network.lost))
     try:
@@ -107,4 +141,3 @@ def test_a_batch_that_meets_a_dead_link_on_leaving_is_a_lost_bus_not_an_error():
     finally:
         master.close()
         peer.close()
-        server.close()
