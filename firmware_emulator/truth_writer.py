@@ -8,8 +8,8 @@ queue of batches is bounded and blocks when full: a slow disk slows the emulator
 never drops a record.
 
 :class:`TruthWriterProcess` does the same in a child process (``python -m
-firmware_emulator.truth_writer PATH``, batches pickled down its stdin): the encoding then
-takes none of the emulator's GIL, which its lockstep tick holds nearly all the time, and
+firmware_emulator.truth_writer PATH``, batches down its stdin, :func:`_encode`): the encoding
+then takes none of the emulator's GIL, which its lockstep tick holds nearly all the time, and
 nor does making the record: the tick hands over what it read of the physics state
 (``physics/truth_sample.py``: :meth:`_Batches.sample`), the writer makes the record.  The
 pipe is the bounded queue (a full pipe blocks the tick); the child ends at end of input,
@@ -29,10 +29,12 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import marshal
 import os
 import pickle
 import queue
 import signal
+import struct
 import subprocess
 import sys
 import threading
@@ -48,6 +50,8 @@ MAX_AGE_S = 0.05  # wall s a record waits at most before it is handed over
 QUEUE = 8  # batches in flight (~2 s of truth)
 PROCESS_BATCH = 3  # records per hand-over to the writer process (about one tick's)
 PIPE_BYTES = 1 << 20  # the pipe to the writer process, when the kernel allows it
+MARSHAL, PICKLE = b"M", b"P"  # how a batch down the pipe is encoded (its header's tag)
+HEADER = struct.Struct("<cI")  # tag, length of the batch that follows
 
 Item = tuple[str, Any, int]
 
@@ -155,7 +159,7 @@ class TruthWriterProcess(_Batches):
     def _put(self, batch: list[Item]) -> None:
         assert self._proc.stdin is not None
         try:
-            self._proc.stdin.write(pickle.dumps(batch, pickle.HIGHEST_PROTOCOL))
+            self._proc.stdin.write(_encode(batch))
             self._proc.stdin.flush()
         except (BrokenPipeError, ValueError):
             self.error = OSError(f"truth log: {self._child_error()}")
@@ -182,6 +186,35 @@ class TruthWriterProcess(_Batches):
             raise self.error
 
 
+def _encode(batch: list[Item]) -> bytes:
+    """A batch for the pipe: a tag, its length and the batch, in marshal when it holds
+    samples alone (their fields are plain tuples, floats, ints, bools and None; marshal takes
+    about half pickle's time, on the tick's thread and in the writer), else pickle."""
+    if all(kind == "sample" for kind, _, _ in batch):
+        tag, data = MARSHAL, marshal.dumps([(tuple(rec), t_ns) for _, rec, t_ns in batch])
+    else:
+        tag, data = PICKLE, pickle.dumps(batch, pickle.HIGHEST_PROTOCOL)
+    return HEADER.pack(tag, len(data)) + data
+
+
+def _decode(inp: Any) -> list[Item] | None:
+    """The next batch :func:`_encode` wrote to ``inp``; None at end of input."""
+    head = inp.read(HEADER.size)
+    if not head:
+        return None
+    if len(head) < HEADER.size:
+        raise EOFError("truth writer: input ended inside a batch")
+    tag, n = HEADER.unpack(head)
+    data = inp.read(n)
+    if len(data) < n:
+        raise EOFError("truth writer: input ended inside a batch")
+    if tag == MARSHAL:
+        return [("sample", TruthSample(*rec), t_ns) for rec, t_ns in marshal.loads(data)]
+    if tag == PICKLE:
+        return pickle.loads(data)
+    raise ValueError(f"truth writer: a batch tagged {tag!r}")
+
+
 def _idle_priority() -> None:
     """Run only on CPU time nothing else wants (the process inherits the emulator's policy,
     SCHED_FIFO in a realtime run)."""
@@ -201,9 +234,8 @@ def _child(path: str) -> int:
     inp = sys.stdin.buffer
     try:
         while True:
-            try:
-                batch = pickle.load(inp)
-            except EOFError:
+            batch = _decode(inp)
+            if batch is None:
                 break
             for kind, rec, t_ns in batch:
                 _write(log, kind, rec, t_ns)

@@ -39,3 +39,31 @@ def test_no_record_is_lost_and_the_order_is_kept(tmp_path, kind):
 def test_the_writer_process_refuses_a_path_it_cannot_write_at_once(tmp_path):
     with pytest.raises(ConfigError, match="cannot write log"):
         TruthWriterProcess(str(tmp_path / "no" / "such" / "dir" / "emulator.mcap"))
+
+
+def test_a_batch_crosses_the_pipe_as_it_was_and_a_cut_one_is_a_clear_error():
+    import io
+
+    from firmware_emulator.physics.truth_sample import TruthSample
+    from firmware_emulator.truth_writer import _decode, _encode
+
+    point = (0, 1, 2, 3, -1, (0.1, 0.2, 0.3), (0.1, 0.2, 0.0), (0.0, 0.0, 1.0), -1e-4, 250.5)
+    point += (3.0, (1.0, 0.0, 0.0), -2.0, (0.0, 1.0, 0.0))
+    sample = TruthSample(
+        0.004, (1.0, 2.0, 0.3), (0.0, 0.01, 0.2), (0.5, 0.0, 0.0), [1.0] * 6, [2.0] * 6,
+        [False, True] * 3, [0.1, -0.1, 0.0, 0.0], 12.5, (point, point), (1, 2, 3, 4, 5, 6),
+        (0,), ((0.0,) * 3,) * 6, (0.01,) * 6, [0.8, None] * 3,
+    )  # fmt: skip
+    samples = [("sample", sample, 4_000_000), ("sample", sample._replace(t=0.008), 8_000_000)]
+    mixed = [*samples, ("event", EmulatorEvent(0.008, "fault", "x"), 8_000_000)]
+    wire = _encode(samples) + _encode(mixed)
+    inp = io.BytesIO(wire)
+    assert _decode(inp) == samples
+    assert _decode(inp) == mixed
+    assert _decode(inp) is None  # end of input
+    cut = io.BytesIO(wire[:-3])
+    assert _decode(cut) == samples
+    with pytest.raises(EOFError, match="inside a batch"):
+        _decode(cut)
+    with pytest.raises(ValueError, match="tagged"):
+        _decode(io.BytesIO(b"X" + wire[1:]))
