@@ -236,7 +236,7 @@ class Emulator:
         self.network.subscribe(master, self._on_master_heartbeat)
         if self.hub is not None:
             self.hub.listeners = self.network.listeners  # delivered on the receiving thread
-            self.hub.admit = self.network.gate.admit
+            self.hub.deliver_frames = self.network.gate.deliver
         else:
             self.network.notifier = can.Notifier(self.bus, self.network.listeners, 0.5)
         for node in self.nodes:

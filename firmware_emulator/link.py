@@ -42,9 +42,9 @@ class Hub(can.BusABC):
     def __init__(self, channel: str, *, block_clients: bool) -> None:
         self._vb = can.Bus(interface="virtual", channel=channel)
         self.listeners: Sequence[can.Listener] = ()
-        # frames from a link go through this first (the emulator's gate: what no node acts on
-        # is counted and dropped before a can.Message is made); None: all are delivered
-        self.admit: Callable[[list[Frame]], list[Frame]] | None = None
+        # frames from a link go here as the link's tuples, in place of ``listeners`` (the
+        # emulator's gate: no can.Message a frame); None: to the listeners as messages
+        self.deliver_frames: Callable[[list[Frame]], None] | None = None
         self._dispatch = threading.RLock()
         self._links: list[LinkSocket] = []
         self._links_lock = threading.Lock()
@@ -167,9 +167,10 @@ class Hub(can.BusABC):
 
     def _from_link(self, link: LinkSocket, frames: list[Frame]) -> None:
         with self._dispatch:  # the gate's counts, as the listeners, one thread at a time
-            wanted = self.admit(frames) if self.admit is not None else frames
-            if wanted:
-                self._deliver([_message(f) for f in wanted])
+            if self.deliver_frames is not None:
+                self.deliver_frames(frames)
+            else:
+                self._deliver([_message(f) for f in frames])
         if len(self._vb.channel) > 1:  # python-can-remote clients see every frame
             for f in frames:
                 self._publish(_message(f))

@@ -27,23 +27,20 @@ class Gate(MessageListener):
         super().__init__(network)
         self.counters: Counter[str] = Counter()
 
-    def admit(self, frames: list[Frame]) -> list[Frame]:
-        """The frames a subscriber acts on, the rest counted: the check of
-        :meth:`on_message_received` on the link's tuples, before any ``can.Message`` is made
-        (a flood of garbage costs a set lookup a frame, not a dispatch)."""
-        subscribers = self.network.subscribers
-        out = []
-        for frame in frames:
-            can_id, _, ext, rtr = frame
+    def deliver(self, frames: list[Frame]) -> None:
+        """Frames from the batched link, as its tuples: the check of
+        :meth:`on_message_received` without a ``can.Message`` a frame (the link carries no
+        error frames), in order."""
+        counters, subscribers = self.counters, self.network.subscribers
+        for can_id, data, ext, rtr in frames:
             if ext:
-                self.counters["extended"] += 1
+                counters["extended"] += 1
             elif rtr:
-                self.counters["remote"] += 1
+                counters["remote"] += 1
             elif can_id not in subscribers:
-                self.counters["unused_id"] += 1
+                counters["unused_id"] += 1
             else:
-                out.append(frame)
-        return out
+                self._notify(can_id, data, 0.0)
 
     def on_message_received(self, msg: can.Message) -> None:
         if msg.is_error_frame:
@@ -59,8 +56,11 @@ class Gate(MessageListener):
         if can_id not in self.network.subscribers:
             self.counters["unused_id"] += 1
             return
+        self._notify(can_id, msg.data, msg.timestamp)
+
+    def _notify(self, can_id: int, data: Any, timestamp: float) -> None:
         try:
-            self.network.notify(can_id, msg.data, msg.timestamp)
+            self.network.notify(can_id, data, timestamp)
         except Exception as exc:  # a handler bug: count it, keep the bus running
             self.counters["handler_errors"] += 1
             log.debug("handler for 0x%03X failed: %r", can_id, exc)
