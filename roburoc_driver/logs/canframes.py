@@ -14,6 +14,7 @@ Decoded with numpy in one call per chunk: a 10-minute 100 Hz run holds 1.3 M fra
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Iterable
 
 import numpy as np
@@ -44,16 +45,20 @@ def _varint(n: int) -> bytes:
             return bytes(out)
 
 
+_ROW = struct.Struct("<dIBB8s2x")  # FRAME_DTYPE's layout; "8s" pads the data with zeros
+
+
 def encode(frames: Iterable[tuple[str, int, bytes, float]]) -> bytes:
-    """(dir, COB-ID, data, t) frames -> one roburoc.CanFrames message."""
-    rows = list(frames)
-    a = np.zeros(len(rows), FRAME_DTYPE)
-    for i, (direction, can_id, data, t) in enumerate(rows):
+    """(dir, COB-ID, data, t) frames -> one roburoc.CanFrames message (a row packed by
+    struct: the driver encodes ~25 a tick, where numpy's row assignment took ~2 us each)."""
+    pack = _ROW.pack
+    rows = []
+    for direction, can_id, data, t in frames:
         n = len(data)
         if n > 8:
             raise ConfigError(f"CAN frame 0x{can_id:X} has {n} data bytes (classical CAN: <= 8)")
-        a[i] = (t, can_id, n, direction == "rx", tuple(data) + (0,) * (8 - n))
-    body = a.tobytes()
+        rows.append(pack(t, can_id, n, direction == "rx", data))
+    body = b"".join(rows)
     return bytes([_TAG]) + _varint(len(body)) + body
 
 

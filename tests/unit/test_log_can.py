@@ -4,12 +4,17 @@ the recorded frames onto an in-process virtual bus, in order, with the recorded 
 from __future__ import annotations
 
 import can
+import numpy as np
 import pytest
 from click.testing import CliRunner
+from hypothesis import given
+from hypothesis import strategies as st
 
 from cli.main import cli
 from roburoc_driver.bus import open_bus, parse_bus_spec
+from roburoc_driver.errors import ConfigError
 from roburoc_driver.experiments.synth_log import synth_run
+from roburoc_driver.logs import canframes
 from roburoc_driver.logs.canio import iter_frames, replay, tick_schedule, wall_schedule
 from roburoc_driver.logs.inspect import McapScan
 
@@ -87,3 +92,32 @@ def test_replay_timing_realtime_and_lockstep(run):
     times = _sent_at(tick_schedule(frames, 0.01), {"rx"}, 1.0)
     assert times[0] == 0.0 and times[-1] == pytest.approx(0.49)
     assert sorted(set(round(t, 6) for t in times)) == pytest.approx([k * 0.01 for k in range(50)])
+
+
+frames_st = st.lists(
+    st.tuples(
+        st.sampled_from(["tx", "rx"]),
+        st.integers(0, 0x1FFFFFFF),
+        st.binary(max_size=8),
+        st.floats(0, 4e9, allow_nan=False),
+    ),
+    max_size=40,
+)
+
+
+@given(frames_st)
+def test_a_tick_of_frames_reads_back_through_the_documented_layout(frames):
+    """The packed array is what docs/topics.md documents (FRAME_DTYPE, read with numpy):
+    every field, the zero padding of short data included."""
+    rows = np.frombuffer(canframes.body(canframes.encode(frames)), canframes.FRAME_DTYPE)
+    back = [
+        (canframes.DIRS[r["dir"]], int(r["id"]), bytes(r["data"][: r["dlc"]]), float(r["t"]))
+        for r in rows
+    ]
+    assert back == frames
+    assert all(not any(r["data"][r["dlc"] :]) for r in rows)
+
+
+def test_a_frame_of_more_than_eight_bytes_is_refused():
+    with pytest.raises(ConfigError, match="9 data bytes"):
+        canframes.encode([("tx", 0x181, bytes(9), 1.0)])
