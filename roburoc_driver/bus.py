@@ -306,7 +306,7 @@ class LinkReader:
     """What ``can.Notifier`` does for a :class:`BatchBus`, without a ``can.Message`` per
     frame: each message's frames go to ``deliver`` as the link's tuples, with one receive
     time, then (an ANSWER message) the bus's ``on_answer`` callbacks run.  A lockstep tick
-    brings ~20 frames; the message objects and the notifier's dispatch cost ~4 us a frame on
+    brings ~13 frames; the message objects and the notifier's dispatch cost ~4 us a frame on
     the driver's CPU, which the emulator's truth writer shares.
 
     Duck-types the parts of ``can.Notifier`` canopen uses: ``exception`` (raised by
@@ -329,24 +329,28 @@ class LinkReader:
         self._thread.start()
 
     def _run(self) -> None:
-        bus, link = self.bus, self.bus.link
         while not self._stopped:
             try:
-                got = link.read(self._timeout)
-            except (ConnectionError, OSError, ProtocolError) as exc:
+                self._once()
+            except Exception as exc:  # the link failed, or a listener did (as on a notifier)
                 if self._stopped:
                     return  # closed under us by stop()
-                self.exception = can.CanOperationError(f"batched link: {exc}")
-                self._on_error(self.exception)
+                if isinstance(exc, (ConnectionError, OSError, ProtocolError)):
+                    exc = can.CanOperationError(f"batched link: {exc}")
+                self.exception = exc
+                self._on_error(exc)
                 return
-            if got is None:
-                continue
-            frames, answer = got
-            if frames:
-                self._deliver(frames, time.time())
-            if answer:
-                for cb in bus.on_answer:
-                    cb()
+
+    def _once(self) -> None:
+        got = self.bus.link.read(self._timeout)
+        if got is None:
+            return
+        frames, answer = got
+        if frames:
+            self._deliver(frames, time.time())
+        if answer:
+            for cb in self.bus.on_answer:
+                cb()
 
     def stop(self, timeout: float = 5.0) -> None:
         self._stopped = True

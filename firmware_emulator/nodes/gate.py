@@ -40,7 +40,7 @@ class Gate(MessageListener):
             elif can_id not in subscribers:
                 counters["unused_id"] += 1
             else:
-                self._notify(can_id, data, 0.0)
+                self._notify(can_id, data, 0.0)  # no receive time, as their messages had
 
     def on_message_received(self, msg: can.Message) -> None:
         if msg.is_error_frame:

@@ -124,6 +124,24 @@ def test_the_link_reader_hands_each_frame_on_in_order_then_says_the_answer_is_in
         peer.close()
 
 
+def test_a_listener_that_fails_on_the_reader_is_a_lost_bus_naming_it():
+    master, _, peer = _master_on_link()
+
+    def broken_sink(direction: str, can_id: int, data: bytes, t: float) -> None:
+        raise RuntimeError("sink broke")
+
+    master.tap.sinks.append(broken_sink)
+    try:
+        peer.sendall(encode_batch([(0x701, bytes([5]), False, False)]))
+        deadline = time.monotonic() + 5.0
+        while master.network.lost is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert master.network.lost == "RuntimeError: sink broke"
+    finally:
+        master.close()
+        peer.close()
+
+
 def test_a_batch_that_meets_a_dead_link_on_leaving_is_a_lost_bus_not_an_error():
     """CI caught it: the emulator SIGKILLed between a tick's sends and their batch leaving
     made the driver's ``drive`` end in an internal BrokenPipeError instead of a safe stop."""
