@@ -28,42 +28,34 @@ class Gate(MessageListener):
         self.counters: Counter[str] = Counter()
 
     def deliver(self, frames: list[Frame]) -> None:
-        """Frames from the batched link, as its tuples: the check of
-        :meth:`on_message_received` without a ``can.Message`` a frame (the link carries no
-        error frames), in order."""
-        counters, subscribers = self.counters, self.network.subscribers
+        """Frames from the batched link, as its tuples, in order: no ``can.Message`` a frame
+        (the link carries no error frames, and no receive time, as their messages had)."""
+        on_frame = self.on_frame
         for can_id, data, ext, rtr in frames:
-            if ext:
-                counters["extended"] += 1
-            elif rtr:
-                counters["remote"] += 1
-            elif can_id not in subscribers:
-                counters["unused_id"] += 1
-            else:
-                self._notify(can_id, data, 0.0)  # no receive time, as their messages had
+            on_frame(can_id, data, ext, rtr, 0.0)
 
     def on_message_received(self, msg: can.Message) -> None:
         if msg.is_error_frame:
             self.counters["error_frames"] += 1
             return
-        if msg.is_extended_id:
-            self.counters["extended"] += 1
-            return
-        if msg.is_remote_frame:
-            self.counters["remote"] += 1
-            return
-        can_id = msg.arbitration_id
-        if can_id not in self.network.subscribers:
-            self.counters["unused_id"] += 1
-            return
-        self._notify(can_id, msg.data, msg.timestamp)
+        self.on_frame(
+            msg.arbitration_id, msg.data, msg.is_extended_id, msg.is_remote_frame, msg.timestamp
+        )
 
-    def _notify(self, can_id: int, data: Any, timestamp: float) -> None:
-        try:
-            self.network.notify(can_id, data, timestamp)
-        except Exception as exc:  # a handler bug: count it, keep the bus running
-            self.counters["handler_errors"] += 1
-            log.debug("handler for 0x%03X failed: %r", can_id, exc)
+    def on_frame(self, can_id: int, data: Any, ext: bool, rtr: bool, timestamp: float) -> None:
+        """The check of one frame: counted and dropped, or to its subscribers."""
+        if ext:
+            self.counters["extended"] += 1
+        elif rtr:
+            self.counters["remote"] += 1
+        elif can_id not in self.network.subscribers:
+            self.counters["unused_id"] += 1
+        else:
+            try:
+                self.network.notify(can_id, data, timestamp)
+            except Exception as exc:  # a handler bug: count it, keep the bus running
+                self.counters["handler_errors"] += 1
+                log.debug("handler for 0x%03X failed: %r", can_id, exc)
 
     def stop(self) -> None:
         """Nothing to release."""
