@@ -79,3 +79,27 @@ def test_lemniscate_keeps_the_old_harsher_shape():
 def test_bad_figure8_specs_are_refused(spec):
     with pytest.raises(ConfigError):
         parse_path(spec)
+
+
+@pytest.mark.parametrize("overshoot", [0.5, 2.5, 40.0])
+def test_projection_past_the_end_goes_on_along_the_last_tangent(overshoot):
+    """A robot that overshot the end (by more than the search window too, where the
+    window held no point and numpy's argmin raised) is measured along the final tangent."""
+    p = parse_path("line:length=5")
+    s, lat = p.project(5.0 + overshoot, 0.3, s_hint=5.0 + overshoot)
+    assert s == pytest.approx(5.0 + overshoot, abs=1e-9)
+    assert lat == pytest.approx(0.3, abs=1e-9)
+
+
+def test_projection_and_point_agree_along_a_curved_path():
+    """Points taken along a circle project back onto their own arc length (from a hint
+    off by up to a metre) to within the resampling step (the closest vertex's segment) and
+    with no lateral error; points pushed sideways by d show d."""
+    p = parse_path("circle:radius=3")
+    for s in np.linspace(0.1, p.length - 0.1, 37):
+        x, y, h, _ = p.point(float(s))
+        s_back, lat = p.project(x, y, float(s) + 0.8)
+        assert s_back == pytest.approx(s, abs=STEP_TOL)
+        assert abs(lat) < 1e-4  # chords 0.02 m long on a 3 m radius: sagitta 2e-5 m
+        dx, dy = -0.25 * np.sin(h), 0.25 * np.cos(h)
+        assert p.project(x + dx, y + dy, float(s))[1] == pytest.approx(0.25, abs=1e-3)
