@@ -21,6 +21,9 @@ from roburoc_driver.model.params import Params
 from roburoc_driver.protocol.nodes import IMU_ID
 from roburoc_driver.vocabulary import LEFT, RIGHT, Estimate
 
+_EYE5 = np.eye(5)
+_DIAGONAL = (np.arange(5), np.arange(5))
+
 
 class Fusion:
     def __init__(self, params: Params, *, use_imu: bool = True, use_gnss: bool = True) -> None:
@@ -48,13 +51,13 @@ class Fusion:
         return float(self.s[4])
 
     def _predict(self, u_odo: float, omega: float, dt: float, imu: bool) -> None:
-        x, y, th, b, k = self.s
+        x, y, th, b, k = self.s.tolist()  # Python floats: numpy's scalars cost ~10x a multiply
         u = k * u_odo
         rate = omega - b if imu else omega
         mid = th + rate * dt / 2
         c, s_ = math.cos(mid), math.sin(mid)
         self.s = np.array([x + u * c * dt, y + u * s_ * dt, th + rate * dt, b, k])
-        F = np.eye(5)
+        F = _EYE5.copy()
         F[0, 2] = -u * s_ * dt
         F[1, 2] = u * c * dt
         F[0, 4] = u_odo * c * dt
@@ -72,7 +75,9 @@ class Fusion:
             1e-10 * dt,
             (0.2**2 * dt if moving else 0.0) + 1e-10,
         ]
-        self.P = F @ self.P @ F.T + np.diag(q)
+        P = F @ self.P @ F.T
+        P[_DIAGONAL] += q  # the sum with np.diag(q), without its 5x5 of zeros
+        self.P = P
 
     def _gnss(self, z: tuple[float, float]) -> None:
         H = np.zeros((2, 5))
@@ -105,12 +110,13 @@ class Fusion:
         self._predict(u * math.cos(pitch_mid), omega, dt, imu)
         if self.use_gnss and snap.gnss is not None:
             self._gnss(snap.gnss)
-        yaw_rate = omega - self.bias if imu else omega
+        x, y, yaw, bias, _ = self.s.tolist()
+        yaw_rate = omega - bias if imu else omega
         return Estimate(
             t=t,
-            x=float(self.s[0]),
-            y=float(self.s[1]),
-            yaw=float(self.s[2]),
+            x=x,
+            y=y,
+            yaw=yaw,
             u=u,
             yaw_rate=yaw_rate,
             roll=tuple(r for r, _ in snap.inclinometers),
