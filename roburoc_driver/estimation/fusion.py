@@ -22,7 +22,6 @@ from roburoc_driver.protocol.nodes import IMU_ID
 from roburoc_driver.vocabulary import LEFT, RIGHT, Estimate
 
 _EYE5 = np.eye(5)
-_DIAGONAL = (np.arange(5), np.arange(5))
 
 
 class Fusion:
@@ -75,8 +74,10 @@ class Fusion:
             1e-10 * dt,
             (0.2**2 * dt if moving else 0.0) + 1e-10,
         ]
-        P = F @ self.P @ F.T
-        P[_DIAGONAL] += q  # the sum with np.diag(q), without its 5x5 of zeros
+        # F P F^T + diag(q), the same floats: np.dot's products (BLAS, as @) cost less to call
+        # and q goes on the diagonal of the fresh (contiguous) product, in place
+        P = np.dot(np.dot(F, self.P), F.T)
+        P.ravel()[::6] += q
         self.P = P
 
     def _gnss(self, z: tuple[float, float]) -> None:
