@@ -11,6 +11,7 @@ same, float for float (``World.truth`` is ``truth_state(truth_sample())``).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any, NamedTuple
@@ -45,28 +46,72 @@ def contact_totals(
     points: Sequence[Any], wheel_links: Sequence[int], ground_ids: Sequence[int]
 ) -> list[Contact]:
     """Each wheel's totals over its contact points with the terrain."""
-    # One query for the whole robot, binned by (wheel link, ground body) in pybullet's
-    # order; summed in the same order and float operations as one query per pair was.
+    return [Contact(n, t) for n, t in zip(*_totals(points, wheel_links, ground_ids), strict=True)]
+
+
+def _totals(
+    points: Sequence[Any], wheel_links: Sequence[int], ground_ids: Sequence[int]
+) -> tuple[list[float], list[float]]:
+    """Each wheel's normal and tangential totals: the sums over its points binned by ground
+    body in ``ground_ids``' order, each bin in pybullet's order (as one query per pair was
+    summed).  A wheel's points nearly always come ground by ground in that order (one ground:
+    always), and then one pass in pybullet's order makes the same sums."""
+    index, rank = _indices(tuple(wheel_links), tuple(ground_ids))
+    n = len(index)
+    normal, fx, fy, fz = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
+    last = [-1] * n  # the rank of the ground each wheel's last point touched
+    for cp in points:
+        i, r = index.get(cp[3]), rank.get(cp[2])
+        if i is None or r is None or cp[4] != -1:
+            continue
+        if r < last[i]:
+            return _binned_totals(points, wheel_links, ground_ids)
+        last[i] = r
+        f1, d1, f2, d2 = cp[10], cp[11], cp[12], cp[13]
+        normal[i] += cp[9]
+        fx[i] += f1 * d1[0] + f2 * d2[0]
+        fy[i] += f1 * d1[1] + f2 * d2[1]
+        fz[i] += f1 * d1[2] + f2 * d2[2]
+    return normal, _norms(fx, fy, fz)
+
+
+@functools.lru_cache(maxsize=8)
+def _indices(
+    wheel_links: tuple[int, ...], ground_ids: tuple[int, ...]
+) -> tuple[dict[int, int], dict[int, int]]:
+    return {j: i for i, j in enumerate(wheel_links)}, {g: r for r, g in enumerate(ground_ids)}
+
+
+def _binned_totals(
+    points: Sequence[Any], wheel_links: Sequence[int], ground_ids: Sequence[int]
+) -> tuple[list[float], list[float]]:
     binned: dict[tuple[int, int], list[Any]] = {}
     for cp in points:
         if cp[4] == -1:
             binned.setdefault((cp[3], cp[2]), []).append(cp)
-    out = []
+    normal, fx, fy, fz = [], [], [], []
     for j in wheel_links:
-        n = 0.0
-        fx = fy = fz = 0.0
+        n = sx = sy = sz = 0.0
         for g in ground_ids:
             for cp in binned.get((j, g), ()):
                 n += cp[9]
                 f1, d1, f2, d2 = cp[10], cp[11], cp[12], cp[13]
-                fx += f1 * d1[0] + f2 * d2[0]
-                fy += f1 * d1[1] + f2 * d2[1]
-                fz += f1 * d1[2] + f2 * d2[2]
-        # numpy's dot, as np.linalg.norm computes it (bit for bit: the truth of before,
-        # tests/hil/test_tyre.py), without norm's Python-level checks
-        f = np.array([fx, fy, fz])
-        out.append(Contact(n, math.sqrt(float(f.dot(f)))))
-    return out
+                sx += f1 * d1[0] + f2 * d2[0]
+                sy += f1 * d1[1] + f2 * d2[1]
+                sz += f1 * d1[2] + f2 * d2[2]
+        normal.append(n)
+        fx.append(sx)
+        fy.append(sy)
+        fz.append(sz)
+    return normal, _norms(fx, fy, fz)
+
+
+def _norms(fx: list[float], fy: list[float], fz: list[float]) -> list[float]:
+    """|f| of each wheel's friction vector as np.linalg.norm computes it, bit for bit (the
+    truth of before, tests/hil/test_tyre.py: BLAS's dot, whose multiply-adds are fused),
+    for the six wheels in one call: a stacked matmul of 1x3 by 3x1 is that same dot."""
+    f = np.array([fx, fy, fz]).T.copy()  # rows contiguous: each row's dot is BLAS's
+    return np.sqrt(np.matmul(f[:, None, :], f[:, :, None]).ravel()).tolist()
 
 
 def truth_state(s: TruthSample) -> TruthState:
@@ -76,18 +121,11 @@ def truth_state(s: TruthSample) -> TruthState:
     roll, pitch, yaw = s.euler
     vx, vy, _ = s.velocity
     u = vx * math.cos(yaw) + vy * math.sin(yaw)
-    totals = contact_totals(s.points, s.wheel_links, s.ground_ids)
+    normal, tangential = _totals(s.points, s.wheel_links, s.ground_ids)
     split = wheel_contacts(None, -1, s.wheel_links, s.ground_ids, s.wheel_states, s.points)
     contacts = (
-        Contact(
-            total.normal_N,
-            total.tangential_N,
-            w.ground_normal,
-            w.ground_tangential,
-            w.face_normal,
-            w.face_tangential,
-        )
-        for total, w in zip(totals, split, strict=True)
+        Contact(n, t, w.ground_normal, w.ground_tangential, w.face_normal, w.face_tangential)
+        for n, t, w in zip(normal, tangential, split, strict=True)
     )
     q = s.joints
     return TruthState(
