@@ -506,7 +506,7 @@ def run_driver(
             cob, lambda can_id, data, ts: devices.on_frame(can_id, bytes(data))
         )
     if log:
-        master.tap.sinks.append(log.frame)
+        master.tap.sinks.append(log.frames)
     try:
         loop = Loop(params, master, devices, cfg, log, progress)
         loop.rt = rt

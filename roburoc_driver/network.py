@@ -48,10 +48,13 @@ EMCY_TEXT = {
 
 
 class FrameTap(can.Listener):
-    """Sees every received frame first; ``on_tx`` is called for every frame sent."""
+    """Sees every received frame first; ``on_tx`` is called for every frame sent.  Its sinks
+    take frames in batches, ``sink(direction, frames, t)`` with ``frames`` a list of
+    ``(can_id, data, extended, remote)``: a batched-link message's frames in one call (about
+    a dozen a tick on the bus thread, between the emulator's answer and the tick's cycle)."""
 
     def __init__(self) -> None:
-        self.sinks: list[Callable[[str, int, bytes, float], None]] = []
+        self.sinks: list[Callable[[str, list[Frame], float], None]] = []
         self._by_dlc = [0] * 9  # frames seen per data length: constant memory on long runs
         self._lock = threading.Lock()
         self.on_link_error: Callable[[BaseException], None] | None = None
@@ -62,20 +65,25 @@ class FrameTap(can.Listener):
             self.on_link_error(exc)
 
     def on_message_received(self, msg: can.Message) -> None:
-        self._record("rx", msg.arbitration_id, bytes(msg.data), msg.timestamp or time.time())
+        frame = (msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.is_remote_frame)
+        self.on_rx([frame], msg.timestamp or time.time())
 
-    def on_rx(self, can_id: int, data: bytes, t: float) -> None:
-        """A received frame as the batched link carries it (``bus.LinkReader``)."""
-        self._record("rx", can_id, data, t)
+    def on_rx(self, frames: list[Frame], t: float) -> None:
+        """Received frames as the batched link carries them (``bus.LinkReader``)."""
+        with self._lock:
+            by_dlc = self._by_dlc
+            for frame in frames:
+                by_dlc[min(len(frame[1]), 8)] += 1
+        for sink in self.sinks:
+            sink("rx", frames, t)
 
     def on_tx(self, can_id: int, data: bytes) -> None:
-        self._record("tx", can_id, data, time.time())
-
-    def _record(self, direction: str, can_id: int, data: bytes, t: float) -> None:
         with self._lock:
             self._by_dlc[min(len(data), 8)] += 1
+        frames = [(can_id, data, can_id > 0x7FF, False)]
+        t = time.time()
         for sink in self.sinks:
-            sink(direction, can_id, data, t)
+            sink("tx", frames, t)
 
     def take_counts(self) -> list[int]:
         """Frames per data length (0-8 bytes) since the last call."""
@@ -172,6 +180,15 @@ class _TappedNetwork(canopen.Network):
         self.lost: str | None = None  # why the bus went away (emulator killed, link down)
         self.on_lost: list[Callable[[], None]] = []  # called once, on the first failure
 
+    def notify(self, can_id: int, data: bytes, timestamp: float) -> None:
+        """canopen's dispatch to the subscribers, without its ``NodeScanner`` (a call a frame
+        noting which node ids are heard, for ``scanner.search``: the driver knows its sixteen
+        nodes from the network description and never searches)."""
+        callbacks = self.subscribers.get(can_id)
+        if callbacks:
+            for callback in callbacks:
+                callback(can_id, data, timestamp)
+
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
         data = bytes(data)
         self.tap.on_tx(can_id, data)
@@ -245,11 +262,12 @@ class Master:
             self.network.notifier = can.Notifier(bus, self.network.listeners, 0.5)
 
     def _deliver(self, frames: list[Frame], t: float) -> None:
-        """The bus thread: a batched-link message's frames through the listeners, in order."""
-        tap, check = self.tap, self.check
+        """The bus thread: a batched-link message's frames to the tap (the log sees them
+        first, as under python-can's Notifier), then through the gate, in order."""
+        self.tap.on_rx(frames, t)
+        on_frame = self.check.on_frame
         for can_id, data, ext, rtr in frames:
-            tap.on_rx(can_id, data, t)
-            check.on_frame(can_id, data, ext, rtr, t)
+            on_frame(can_id, data, ext, rtr, t)
 
     @property
     def heartbeat_limit_ms(self) -> int:

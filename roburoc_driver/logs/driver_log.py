@@ -17,6 +17,7 @@ from roburoc_driver.logs import canframes
 from roburoc_driver.logs import foxglove_msgs as fx
 from roburoc_driver.logs.mcap_log import McapLog, Sink, read_messages
 from roburoc_driver.logs.schemas import BOOL, INT, NUM, NUM_OR_NULL, STR, nums, obj
+from roburoc_driver.protocol.batch import Frame
 from roburoc_driver.protocol.nodes import BUMPER_IDS, INCLINOMETER_IDS, ULTRASONIC_IDS
 from roburoc_driver.vocabulary import Command, Estimate, Reference
 
@@ -248,9 +249,14 @@ class DriverLog:
         self._geometry = geometry
 
     def frame(self, direction: str, can_id: int, data: bytes, t: float) -> None:
-        """Called by the bus threads for every frame; they go out once per tick."""
+        """One frame for ``/can/frames``; they go out once per tick."""
+        self.frames(direction, [(can_id, data, can_id > 0x7FF, False)], t)
+
+    def frames(self, direction: str, frames: list[Frame], t: float) -> None:
+        """The bus tap's sink (``FrameTap``): frames seen together, at ``t``."""
+        rows = [(direction, f[0], bytes(f[1]), t) for f in frames]
         with self._frames_lock:
-            self._frames.append((direction, can_id, bytes(data), t))
+            self._frames += rows
             full = len(self._frames) >= MAX_PENDING_FRAMES
         if full:
             self.flush_frames()

@@ -101,7 +101,7 @@ def test_the_link_reader_hands_each_frame_on_in_order_then_says_the_answer_is_in
     master, _, peer = _master_on_link()
     seen: list[tuple[str, int]] = []
     done = threading.Event()
-    master.tap.sinks.append(lambda d, can_id, data, t: seen.append((d, can_id)))
+    master.tap.sinks.append(lambda d, frames, t: seen.extend((d, f[0]) for f in frames))
     master.network.bus.on_answer.append(lambda: (seen.append(("answer", 0)), done.set()))
     heartbeats: list[bytes] = []
     master.network.subscribe(0x701, lambda can_id, data, t: heartbeats.append(bytes(data)))
@@ -127,7 +127,7 @@ def test_the_link_reader_hands_each_frame_on_in_order_then_says_the_answer_is_in
 def test_a_listener_that_fails_on_the_reader_is_a_lost_bus_naming_it():
     master, _, peer = _master_on_link()
 
-    def broken_sink(direction: str, can_id: int, data: bytes, t: float) -> None:
+    def broken_sink(direction: str, frames: list, t: float) -> None:
         raise RuntimeError("sink broke")
 
     master.tap.sinks.append(broken_sink)
