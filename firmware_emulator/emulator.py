@@ -49,6 +49,7 @@ from roburoc_driver.logs.mcap_log import Sink
 from roburoc_driver.logs.truth import EmulatorEvent, TruthLog
 from roburoc_driver.model.params import Params
 from roburoc_driver.model.terrain import Scene
+from roburoc_driver.protocol.batch import frame
 from roburoc_driver.protocol.clock import Clock
 from roburoc_driver.protocol.nmt import COB_HEARTBEAT, COB_SYNC, NODE_ID_MASK
 from roburoc_driver.protocol.nodes import NODES, resolve_node
@@ -109,7 +110,7 @@ class _Network(canopen.Network):
         if self.faults:
             self.faults.send(can_id, bytes(data), remote)
         elif self._hub is not None:  # straight to the hub, no can.Message unless needed
-            self._hub.send_frame((can_id, bytes(data), can_id > 0x7FF, remote))
+            self._hub.send_frame(frame(can_id, bytes(data), remote))
         else:
             super().send_message(can_id, data, remote)
 

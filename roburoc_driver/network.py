@@ -23,7 +23,7 @@ from canopen.sdo.exceptions import SdoCommunicationError, SdoError
 from roburoc_driver.bus import BatchBus, LinkReader
 from roburoc_driver.errors import NetworkError
 from roburoc_driver.model.params import Params
-from roburoc_driver.protocol.batch import Frame
+from roburoc_driver.protocol.batch import Frame, frame
 from roburoc_driver.protocol.nmt import (
     COB_EMCY,
     COB_HEARTBEAT,
@@ -65,22 +65,22 @@ class FrameTap(can.Listener):
             self.on_link_error(exc)
 
     def on_message_received(self, msg: can.Message) -> None:
-        frame = (msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.is_remote_frame)
-        self.on_rx([frame], msg.timestamp or time.time())
+        got = (msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.is_remote_frame)
+        self.on_rx([got], msg.timestamp or time.time())
 
     def on_rx(self, frames: list[Frame], t: float) -> None:
         """Received frames as the batched link carries them (``bus.LinkReader``)."""
         with self._lock:
             by_dlc = self._by_dlc
-            for frame in frames:
-                by_dlc[min(len(frame[1]), 8)] += 1
+            for f in frames:
+                by_dlc[min(len(f[1]), 8)] += 1
         for sink in self.sinks:
             sink("rx", frames, t)
 
     def on_tx(self, can_id: int, data: bytes) -> None:
         with self._lock:
             self._by_dlc[min(len(data), 8)] += 1
-        frames = [(can_id, data, can_id > 0x7FF, False)]
+        frames = [frame(can_id, data)]
         t = time.time()
         for sink in self.sinks:
             sink("tx", frames, t)
@@ -196,7 +196,7 @@ class _TappedNetwork(canopen.Network):
             return  # a lost bus: the nodes fall silent and supervision stops the run
         try:
             if self._link is not None:
-                self._link.send_frame((can_id, data, can_id > 0x7FF, remote))
+                self._link.send_frame(frame(can_id, data, remote))
                 self.check()  # what canopen's send_message checks: the bus thread's failure
             else:
                 super().send_message(can_id, data, remote)

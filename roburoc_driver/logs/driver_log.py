@@ -17,7 +17,7 @@ from roburoc_driver.logs import canframes
 from roburoc_driver.logs import foxglove_msgs as fx
 from roburoc_driver.logs.mcap_log import McapLog, Sink, read_messages
 from roburoc_driver.logs.schemas import BOOL, INT, NUM, NUM_OR_NULL, STR, nums, obj
-from roburoc_driver.protocol.batch import Frame
+from roburoc_driver.protocol.batch import Frame, frame
 from roburoc_driver.protocol.nodes import BUMPER_IDS, INCLINOMETER_IDS, ULTRASONIC_IDS
 from roburoc_driver.vocabulary import Command, Estimate, Reference
 
@@ -250,7 +250,7 @@ class DriverLog:
 
     def frame(self, direction: str, can_id: int, data: bytes, t: float) -> None:
         """One frame for ``/can/frames``; they go out once per tick."""
-        self.frames(direction, [(can_id, data, can_id > 0x7FF, False)], t)
+        self.frames(direction, [frame(can_id, data)], t)
 
     def frames(self, direction: str, frames: list[Frame], t: float) -> None:
         """The bus tap's sink (``FrameTap``): frames seen together, at ``t``."""

@@ -28,6 +28,11 @@ MAX_PAYLOAD = 1 << 20  # a tick's frames are ~300 bytes: anything this large is 
 Frame = tuple[int, bytes, bool, bool]  # id, data, extended, remote
 
 
+def frame(can_id: int, data: bytes, remote: bool = False) -> Frame:
+    """The frame a node or the master sends: an id past 11 bits is an extended one."""
+    return (can_id, data, can_id > 0x7FF, remote)
+
+
 def encode_batch(frames: Iterable[Frame], answer: bool = False) -> bytes:
     parts = []
     for can_id, data, extended, remote in frames:
