@@ -55,23 +55,14 @@ def _totals(
     """Each wheel's normal and tangential totals: the sums over its points binned by ground
     body in ``ground_ids``' order, each bin in pybullet's order (as one query per pair was
     summed).  A wheel's points nearly always come ground by ground in that order (one ground:
-    always), and then one pass in pybullet's order makes the same sums."""
+    always), and one pass in pybullet's order makes those sums; otherwise the pass runs on
+    the points sorted (stably) by their ground's rank."""
     index, rank = _indices(tuple(wheel_links), tuple(ground_ids))
-    n = len(index)
-    normal, fx, fy, fz = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
-    last = [-1] * n  # the rank of the ground each wheel's last point touched
-    for cp in points:
-        i, r = index.get(cp[3]), rank.get(cp[2])
-        if i is None or r is None or cp[4] != -1:
-            continue
-        if r < last[i]:
-            return _binned_totals(points, wheel_links, ground_ids)
-        last[i] = r
-        f1, d1, f2, d2 = cp[10], cp[11], cp[12], cp[13]
-        normal[i] += cp[9]
-        fx[i] += f1 * d1[0] + f2 * d2[0]
-        fy[i] += f1 * d1[1] + f2 * d2[1]
-        fz[i] += f1 * d1[2] + f2 * d2[2]
+    sums = _sums(points, index, rank)
+    if sums is None:
+        sums = _sums(sorted(points, key=lambda cp: rank.get(cp[2], -1)), index, rank)
+        assert sums is not None  # sorted by rank: in order
+    normal, fx, fy, fz = sums
     return normal, _norms(fx, fy, fz)
 
 
@@ -82,28 +73,27 @@ def _indices(
     return {j: i for i, j in enumerate(wheel_links)}, {g: r for r, g in enumerate(ground_ids)}
 
 
-def _binned_totals(
-    points: Sequence[Any], wheel_links: Sequence[int], ground_ids: Sequence[int]
-) -> tuple[list[float], list[float]]:
-    binned: dict[tuple[int, int], list[Any]] = {}
+def _sums(
+    points: Sequence[Any], index: dict[int, int], rank: dict[int, int]
+) -> tuple[list[float], list[float], list[float], list[float]] | None:
+    """Per wheel, its terrain points' normal forces and friction vectors summed in the order
+    given; None when a wheel's points are not ground by ground in rank order."""
+    n = len(index)
+    normal, fx, fy, fz = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
+    last = [-1] * n  # the rank of the ground each wheel's last point touched
     for cp in points:
-        if cp[4] == -1:
-            binned.setdefault((cp[3], cp[2]), []).append(cp)
-    normal, fx, fy, fz = [], [], [], []
-    for j in wheel_links:
-        n = sx = sy = sz = 0.0
-        for g in ground_ids:
-            for cp in binned.get((j, g), ()):
-                n += cp[9]
-                f1, d1, f2, d2 = cp[10], cp[11], cp[12], cp[13]
-                sx += f1 * d1[0] + f2 * d2[0]
-                sy += f1 * d1[1] + f2 * d2[1]
-                sz += f1 * d1[2] + f2 * d2[2]
-        normal.append(n)
-        fx.append(sx)
-        fy.append(sy)
-        fz.append(sz)
-    return normal, _norms(fx, fy, fz)
+        i, r = index.get(cp[3]), rank.get(cp[2])
+        if i is None or r is None or cp[4] != -1:
+            continue
+        if r < last[i]:
+            return None
+        last[i] = r
+        f1, d1, f2, d2 = cp[10], cp[11], cp[12], cp[13]
+        normal[i] += cp[9]
+        fx[i] += f1 * d1[0] + f2 * d2[0]
+        fy[i] += f1 * d1[1] + f2 * d2[1]
+        fz[i] += f1 * d1[2] + f2 * d2[2]
+    return normal, fx, fy, fz
 
 
 def _norms(fx: list[float], fy: list[float], fz: list[float]) -> list[float]:

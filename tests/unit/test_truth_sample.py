@@ -10,7 +10,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_emulator.physics.truth_sample import _binned_totals, _totals, contact_totals
+from firmware_emulator.physics.truth_sample import _totals, contact_totals
 
 WHEELS = (2, 3, 5, 7, 8, 10)
 GROUNDS = (0, 4, 9)  # body ids; 1 is the robot
@@ -31,11 +31,30 @@ def contact_point(draw):
     )  # fmt: skip
 
 
+def _binned(points):
+    """The sums as the truth made them before (one bin a wheel and ground body, bins in
+    GROUNDS' order, each in pybullet's order), and numpy's norm of each friction vector."""
+    normal, tangential = [], []
+    for wheel in WHEELS:
+        n = sx = sy = sz = 0.0
+        for g in GROUNDS:
+            for cp in points:
+                if cp[3] == wheel and cp[2] == g and cp[4] == -1:
+                    n += cp[9]
+                    f1, d1, f2, d2 = cp[10], cp[11], cp[12], cp[13]
+                    sx += f1 * d1[0] + f2 * d2[0]
+                    sy += f1 * d1[1] + f2 * d2[1]
+                    sz += f1 * d1[2] + f2 * d2[2]
+        normal.append(n)
+        tangential.append(float(np.linalg.norm(np.array([sx, sy, sz]))))
+    return normal, tangential
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.lists(contact_point(), max_size=24))
 def test_one_pass_totals_are_the_binned_sums_bit_for_bit(points):
     fast = _totals(points, WHEELS, GROUNDS)
-    binned = _binned_totals(points, WHEELS, GROUNDS)
+    binned = _binned(points)
     assert [v.hex() for vs in fast for v in vs] == [v.hex() for vs in binned for v in vs]
 
 
@@ -68,4 +87,4 @@ def test_points_of_two_grounds_out_of_order_take_the_binned_sums():
     normal, _ = _totals(points, WHEELS, GROUNDS)
     # ground 0 first: (1.0 + 1e16) - 1e16 = 0.0 (1.0 is lost); in point order it would be 1.0
     assert normal[0] == 0.0
-    assert normal == _binned_totals(points, WHEELS, GROUNDS)[0]
+    assert normal == _binned(points)[0]
