@@ -34,6 +34,7 @@ log = logging.getLogger(__name__)
 EMCY_PDO_LENGTH = 0x8210  # PDO not processed due to length error
 EMCY_QUEUE = 8  # distinct EMCY codes held back by the inhibit time (0x1015), oldest dropped
 ERROR_HISTORY = 8  # 0x1003 pre-defined error field entries kept
+_OPERATIONAL = int(NmtState.OPERATIONAL)  # compared on every RPDO and SYNC
 
 
 _NMT_NEXT: dict[int, NmtState] = {
@@ -147,22 +148,25 @@ class FirmwareNode:
     def _rpdo_handler(self, layout: PdoLayout) -> Any:
         rec = record_type(self.spec.device_type, layout.name)
 
+        name, synchronous = layout.name, layout.transmission_type <= 240  # a frozen layout
+
         def handler(can_id: int, data: bytearray, timestamp: float) -> None:
-            if self.nmt_state != NmtState.OPERATIONAL or self.silenced:
+            if self.local.nmt._state != _OPERATIONAL or self.silenced:
                 return
             if len(data) != layout.dlc:
                 self.counters["pdo_length"] += 1
                 self.emcy(EMCY_PDO_LENGTH)
                 return
-            values = rec.decode(layout, bytes(data))  # any 8 bytes decode: a length check
+            raw = bytes(data)
+            values = rec.decode(layout, raw)  # any 8 bytes decode: a length check
             # stored for SDO when something reads or writes the objects (_flush_mapped)
-            self._unstored.pop(layout.name, None)
-            self._unstored[layout.name] = (layout, bytes(data))
+            self._unstored.pop(name, None)
+            self._unstored[name] = (layout, raw)
             with self.lock:
-                if layout.transmission_type <= 240:
-                    self._pending[layout.name] = values  # actuated at the next SYNC
+                if synchronous:
+                    self._pending[name] = values  # actuated at the next SYNC
                 else:
-                    self.on_rpdo(layout.name, values)
+                    self.on_rpdo(name, values)
 
         return handler
 
@@ -219,15 +223,17 @@ class FirmwareNode:
         """SYNC: actuate pending synchronous RPDOs, then send the synchronous TPDOs (with a
         SYNC counter, every Nth one is sent when (counter - 1) % N == 0, as the master
         expects; without, every Nth SYNC counted here)."""
-        if self.nmt_state != NmtState.OPERATIONAL or self.silenced:
+        if self.local.nmt._state != _OPERATIONAL or self.silenced:
             return
-        with self.lock:
-            pending, self._pending = self._pending, {}
-            for name, values in pending.items():
-                self.on_rpdo(name, values)
+        if self._pending:
+            with self.lock:
+                pending, self._pending = self._pending, {}
+                for name, values in pending.items():
+                    self.on_rpdo(name, values)
         self.sync_count += 1
+        tx_type = self.tx_type
         for name, layout in self._tpdos:
-            if sync_due(self.tx_type[name], counter, self.sync_count):
+            if sync_due(tx_type[name], counter, self.sync_count):
                 self.send_tpdo(layout)
 
     def send_tpdo(self, layout: PdoLayout) -> None:

@@ -32,6 +32,7 @@ EMCY_OVERCURRENT = 0x2310  # CiA 301/402: continuous over-current (device output
 ABORT_VALUE_RANGE = 0x06090030  # value range of parameter exceeded (download only)
 STOPPED_SPEED = 0.05  # rad/s: below this the wheel counts as standing
 _CST = DriveMode.CST.value  # read every physics step (an enum's value is a property)
+_ENABLED = S.OPERATION_ENABLED  # compared every physics step: no class attribute lookup
 
 
 class DriveFirmware(FirmwareNode):
@@ -157,18 +158,18 @@ class DriveFirmware(FirmwareNode):
         self.speed = w
         self.position += w * dt
         with self.lock:
-            now = self.ctx.now()
+            state = self.state
             if (
-                self.state is S.OPERATION_ENABLED
+                state is _ENABLED
                 and self.last_rpdo is not None
-                and now - self.last_rpdo > d.watchdog_s
+                and self.ctx.now() - self.last_rpdo > d.watchdog_s
             ):
                 self._fault()
                 self.error_code = EMCY_RPDO_TIMEOUT
                 self.emcy(EMCY_RPDO_TIMEOUT)
-            state = self.state
+                state = self.state
             brake = False
-            if state is S.OPERATION_ENABLED:
+            if state is _ENABLED:
                 limit = self.max_torque
                 if self.mode == _CST:
                     cmd = self.target_torque
