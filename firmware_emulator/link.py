@@ -207,7 +207,7 @@ class _Handler(ClientRequestHandler):
             self.end_headers()
             self.wfile.flush()
             hub: Hub = self.server.hub  # type: ignore[attr-defined]
-            hub.serve_link(LinkSocket(self.request))
+            hub.serve_link(LinkSocket(self.request, eager=True))
             self.close_connection = True
             return
         super().do_GET()

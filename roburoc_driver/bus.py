@@ -35,6 +35,7 @@ from roburoc_driver.protocol.batch import (
 
 DEFAULT_REMOTE_PORT = 54701  # python-can-remote's own default
 INTERFACES = ("socketcan", "remote", "virtual")
+_DONTWAIT: int | None = getattr(socket, "MSG_DONTWAIT", None)  # not on Windows
 
 
 @dataclass(frozen=True)
@@ -137,12 +138,17 @@ def open_bus(
 class LinkSocket:
     """One end of the batched link: whole messages in and out of a connected TCP socket."""
 
-    def __init__(self, sock: socket.socket, pending: bytes = b"") -> None:
+    def __init__(self, sock: socket.socket, pending: bytes = b"", *, eager: bool = False) -> None:
+        """``eager``: try a non-blocking receive before waiting in select, for the side whose
+        peer's messages are usually in already (the emulator's, in lockstep: one system call
+        a read where select and recv were two; on the driver's side, which waits for the
+        answer, it would be one more)."""
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         sock.setblocking(True)
         self.sock = sock
         self._buf = bytearray(pending)
         self._send_lock = threading.Lock()
+        self._dontwait = _DONTWAIT if eager and _DONTWAIT is not None else 0  # 0: not eager
 
     def send(self, frames: list[Frame], answer: bool = False) -> None:
         data = encode_batch(frames, answer)
@@ -151,15 +157,25 @@ class LinkSocket:
 
     def _fill(self, need: int, deadline: float | None) -> bool:
         while len(self._buf) < need:
-            if deadline is not None:
-                left = deadline - time.monotonic()
-                if left <= 0 or not select.select([self.sock], [], [], left)[0]:
+            left = None if deadline is None else deadline - time.monotonic()
+            if left is not None and left <= 0:
+                return False  # a timeout of 0: only what is read already
+            chunk = self._ready() if self._dontwait else None
+            if chunk is None:
+                if left is not None and not select.select([self.sock], [], [], left)[0]:
                     return False
-            chunk = self.sock.recv(65536)
+                chunk = self.sock.recv(65536)
             if not chunk:
                 raise ConnectionError("batched link closed by the peer")
             self._buf += chunk
         return True
+
+    def _ready(self) -> bytes | None:
+        """What has come already (None: nothing yet), without waiting."""
+        try:
+            return self.sock.recv(65536, self._dontwait)
+        except BlockingIOError:
+            return None
 
     def read(self, timeout: float | None) -> tuple[list[Frame], bool] | None:
         """The next message's frames and its ANSWER flag; None when none is complete within

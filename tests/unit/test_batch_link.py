@@ -159,3 +159,34 @@ def test_a_batch_that_meets_a_dead_link_on_leaving_is_a_lost_bus_not_an_error():
     finally:
         master.close()
         peer.close()
+
+
+@pytest.mark.parametrize("eager", [False, True])
+def test_a_link_reads_whole_messages_waits_only_as_told_and_sees_a_close(eager):
+    """Either way of reading (select first, or a non-blocking receive first): the messages in
+    order, one split across two writes included; a timeout of 0 never waits; a closed peer is
+    a ConnectionError."""
+    from roburoc_driver.bus import LinkSocket
+
+    server = socket.create_server(("127.0.0.1", 0))
+    ours = socket.create_connection(server.getsockname())
+    peer, _ = server.accept()
+    server.close()
+    link = LinkSocket(ours, eager=eager)
+    a = [(0x181, b"\x01\x02", False, False)]
+    b = [(0x80, b"", False, False), (0x701, b"\x05", False, False)]
+    wire = encode_batch(a) + encode_batch(b, answer=True)
+    peer.sendall(wire[:7])
+    t0 = time.monotonic()
+    assert link.read(0.0) is None  # an incomplete header: nothing, at once
+    assert time.monotonic() - t0 < 0.05
+    threading.Timer(0.05, peer.sendall, (wire[7:],)).start()
+    assert link.read(2.0) == (a, False)  # the rest came 50 ms later
+    assert link.read(0.0) == (b, True)  # already read with it
+    t0 = time.monotonic()
+    assert link.read(0.1) is None
+    assert time.monotonic() - t0 >= 0.09
+    peer.close()
+    with pytest.raises(ConnectionError):
+        link.read(1.0)
+    ours.close()
