@@ -176,7 +176,8 @@ class Emulator:
                 f"the emulator serves python-can-remote on 127.0.0.1 only, not {host}"
             )
         channel = f"roburoc-emulator-{port}"
-        hub = Hub(channel, block_clients=self.clock is Clock.LOCKSTEP)
+        lockstep = self.clock is Clock.LOCKSTEP
+        hub = Hub(channel, block_clients=lockstep, eager_links=lockstep)
         try:
             self._server = Server(port, channel, hub)
         except OSError as exc:

@@ -39,8 +39,12 @@ def _frame(msg: can.Message) -> Frame:
 
 
 class Hub(can.BusABC):
-    def __init__(self, channel: str, *, block_clients: bool) -> None:
+    def __init__(self, channel: str, *, block_clients: bool, eager_links: bool = False) -> None:
+        """``block_clients``: a slow python-can-remote client makes the sender wait (lockstep)
+        instead of missing frames; ``eager_links``: the batched links read without a select
+        first (lockstep, where the driver's messages are usually in: ``LinkSocket``)."""
         self._vb = can.Bus(interface="virtual", channel=channel)
+        self.eager_links = eager_links
         self.listeners: Sequence[can.Listener] = ()
         # frames from a link go here as the link's tuples, in place of ``listeners`` (the
         # emulator's gate: no can.Message a frame); None: to the listeners as messages
@@ -207,7 +211,7 @@ class _Handler(ClientRequestHandler):
             self.end_headers()
             self.wfile.flush()
             hub: Hub = self.server.hub  # type: ignore[attr-defined]
-            hub.serve_link(LinkSocket(self.request, eager=True))
+            hub.serve_link(LinkSocket(self.request, eager=hub.eager_links))
             self.close_connection = True
             return
         super().do_GET()
