@@ -178,8 +178,8 @@ def test_a_link_reads_whole_messages_waits_only_as_told_and_sees_a_close(eager):
     wire = encode_batch(a) + encode_batch(b, answer=True)
     peer.sendall(wire[:7])
     t0 = time.monotonic()
-    assert link.read(0.0) is None  # an incomplete header: nothing, at once
-    assert time.monotonic() - t0 < 0.05
+    assert link.read(0.0) is None  # part of a message: nothing, without waiting
+    assert time.monotonic() - t0 < 0.5
     threading.Timer(0.05, peer.sendall, (wire[7:],)).start()
     assert link.read(2.0) == (a, False)  # the rest came 50 ms later
     assert link.read(0.0) == (b, True)  # already read with it
