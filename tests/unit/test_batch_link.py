@@ -84,16 +84,22 @@ def test_a_realtime_hub_counts_what_a_slow_client_could_not_take(how):
         hub.shutdown()
 
 
+def _tcp_pair() -> tuple[socket.socket, socket.socket]:
+    """Two connected ends over loopback TCP (the link sets TCP_NODELAY on its own)."""
+    server = socket.create_server(("127.0.0.1", 0))
+    ours = socket.create_connection(server.getsockname())
+    peer, _ = server.accept()
+    server.close()
+    return ours, peer
+
+
 def _master_on_link():
     """A Master on a batched link over loopback TCP, and the peer's end of it."""
     from roburoc_driver.bus import BatchBus, LinkSocket
     from roburoc_driver.model.params import load_params
     from roburoc_driver.network import Master
 
-    server = socket.create_server(("127.0.0.1", 0))
-    ours = socket.create_connection(server.getsockname())
-    peer, _ = server.accept()
-    server.close()
+    ours, peer = _tcp_pair()
     return Master(BatchBus(LinkSocket(ours), "test"), load_params()), ours, peer
 
 
@@ -168,10 +174,7 @@ def test_a_link_reads_whole_messages_waits_only_as_told_and_sees_a_close(eager):
     a ConnectionError."""
     from roburoc_driver.bus import LinkSocket
 
-    server = socket.create_server(("127.0.0.1", 0))
-    ours = socket.create_connection(server.getsockname())
-    peer, _ = server.accept()
-    server.close()
+    ours, peer = _tcp_pair()
     link = LinkSocket(ours, eager=eager)
     a = [(0x181, b"\x01\x02", False, False)]
     b = [(0x80, b"", False, False), (0x701, b"\x05", False, False)]
