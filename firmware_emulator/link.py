@@ -20,7 +20,7 @@ from typing import Any
 import can
 from can_remote.server import ClientRequestHandler, RemoteServer
 
-from roburoc_driver.bus import LinkSocket
+from roburoc_driver.bus import LinkSocket, message_frame
 from roburoc_driver.errors import ProtocolError
 from roburoc_driver.protocol.batch import PATH, SUBPROTOCOL, Frame
 
@@ -32,10 +32,6 @@ CLIENT_QUEUE = 4096  # frames a python-can-remote client may lag behind (~2 s at
 def _message(frame: Frame) -> can.Message:
     can_id, data, ext, rtr = frame
     return can.Message(arbitration_id=can_id, data=data, is_extended_id=ext, is_remote_frame=rtr)
-
-
-def _frame(msg: can.Message) -> Frame:
-    return (msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.is_remote_frame)
 
 
 class Hub(can.BusABC):
@@ -67,7 +63,7 @@ class Hub(can.BusABC):
     # --- out: the nodes send ---------------------------------------------------------------
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._publish(msg)
-        self._queue(_frame(msg))
+        self._queue(message_frame(msg))
 
     def send_frame(self, frame: Frame) -> None:
         """:meth:`send` for the nodes' own frames: a ``can.Message`` is made only when a
@@ -139,7 +135,7 @@ class Hub(can.BusABC):
             if msg is None:
                 continue
             self._deliver([msg])
-            self._to_links([_frame(msg)], None)
+            self._to_links([message_frame(msg)], None)
 
     def serve_link(self, link: LinkSocket) -> None:
         """Run one driver's link until it closes (on the server's handler thread)."""

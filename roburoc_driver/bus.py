@@ -38,6 +38,11 @@ INTERFACES = ("socketcan", "remote", "virtual")
 _DONTWAIT: int | None = getattr(socket, "MSG_DONTWAIT", None)  # not on Windows
 
 
+def message_frame(msg: can.Message) -> Frame:
+    """A python-can message as the batched link carries it."""
+    return (msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.is_remote_frame)
+
+
 @dataclass(frozen=True)
 class BusSpec:
     interface: str
@@ -250,9 +255,7 @@ class BatchBus(can.BusABC):
         super().__init__(channel)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        self.send_frame(
-            (msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.is_remote_frame)
-        )
+        self.send_frame(message_frame(msg))
 
     def send_frame(self, frame: Frame) -> None:
         """:meth:`send` without a ``can.Message`` (the link carries tuples)."""

@@ -20,7 +20,7 @@ import canopen
 from canopen.network import MessageListener
 from canopen.sdo.exceptions import SdoCommunicationError, SdoError
 
-from roburoc_driver.bus import BatchBus, LinkReader
+from roburoc_driver.bus import BatchBus, LinkReader, message_frame
 from roburoc_driver.errors import NetworkError
 from roburoc_driver.model.params import Params
 from roburoc_driver.protocol.batch import Frame, frame
@@ -65,8 +65,7 @@ class FrameTap(can.Listener):
             self.on_link_error(exc)
 
     def on_message_received(self, msg: can.Message) -> None:
-        got = (msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.is_remote_frame)
-        self.on_rx([got], msg.timestamp or time.time())
+        self.on_rx([message_frame(msg)], msg.timestamp or time.time())
 
     def on_rx(self, frames: list[Frame], t: float) -> None:
         """Received frames as the batched link carries them (``bus.LinkReader``)."""
