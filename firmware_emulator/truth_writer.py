@@ -23,7 +23,10 @@ driver leave instead of taking a core for ~5 ms every 20 ticks (50 records at ~1
 which left the driver and the emulator one core between them for those ticks (the
 lockstep tick's time outside the emulator's own CPU: 0.43 -> 0.29 ms, docs/architecture.md,
 "Fifth look").
-The pipe is widened to hold that backlog (:data:`PIPE_BYTES`, ~2 s of truth)."""
+The pipe is widened to hold that backlog (:data:`PIPE_BYTES`, ~2 s of truth).  A pipe that
+fills all the same means the machine has no idle time to give (other work beside the run):
+the child then runs at the normal policy until the batch is in, and always while it drains
+at the end, so that the file is whole when the emulator has stopped."""
 
 from __future__ import annotations
 
@@ -33,6 +36,7 @@ import marshal
 import os
 import pickle
 import queue
+import select
 import signal
 import struct
 import subprocess
@@ -153,17 +157,48 @@ class TruthWriterProcess(_Batches):
             stdin=subprocess.PIPE,
             stderr=subprocess.PIPE,
         )
+        assert self._proc.stdin is not None
+        self._fd = self._proc.stdin.fileno()
         with contextlib.suppress(AttributeError, OSError):  # Linux only; capped by the kernel
-            fcntl.fcntl(self._proc.stdin.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+            fcntl.fcntl(self._fd, fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+        os.set_blocking(self._fd, False)  # a full pipe is seen (_write), then waited on
 
     def _put(self, batch: list[Item]) -> None:
-        assert self._proc.stdin is not None
         try:
-            self._proc.stdin.write(_encode(batch))
-            self._proc.stdin.flush()
+            self._write(_encode(batch))
         except (BrokenPipeError, ValueError):
             self.error = OSError(f"truth log: {self._child_error()}")
             raise self.error from None
+
+    def _write(self, data: bytes) -> None:
+        """All of ``data`` down the pipe.  A full pipe means the writer, which runs only on
+        CPU time nothing else wants, is behind: the machine has none to spare (other work
+        beside the run).  It then runs as other processes do until this batch is in (the
+        tick waits for that room: lockstep waits, nothing is dropped), and goes back to
+        idle time after: a writer kept at the normal policy took a few per cent of the
+        factor from runs on an idle machine, whose pipe fills now and then."""
+        view = memoryview(data)
+        behind = False
+        while view:
+            try:
+                view = view[os.write(self._fd, view) :]
+            except BlockingIOError:
+                if not behind:
+                    behind = True
+                    self._policy(idle=False)
+                select.select([], [self._fd], [])
+        if behind:
+            self._policy(idle=True)
+
+    def _policy(self, idle: bool) -> None:
+        """The child at SCHED_IDLE or the normal policy (nice 19 or 0 where there is no
+        SCHED_IDLE; lowering a nice value may need privileges, then it stays as it was)."""
+        with contextlib.suppress(AttributeError, OSError):
+            policy = os.SCHED_IDLE if idle else os.SCHED_OTHER
+            os.sched_setscheduler(self._proc.pid, policy, os.sched_param(0))
+            return
+        with contextlib.suppress(OSError):
+            os.setpriority(os.PRIO_PROCESS, self._proc.pid, 19 if idle else 0)
 
     def _child_error(self) -> str:
         self._proc.wait()
@@ -181,6 +216,9 @@ class TruthWriterProcess(_Batches):
         assert self._proc.stdin is not None
         with contextlib.suppress(OSError, ValueError):
             self._proc.stdin.close()
+        # What is left drains at a fair share: at idle priority, other work on the machine
+        # would hold it back, and the caller's stop (a timeout, then a kill) cut the file.
+        self._policy(idle=False)
         if self._proc.wait() != 0 and self.error is None:
             self.error = OSError(f"truth log: {self._child_error()}")
             raise self.error

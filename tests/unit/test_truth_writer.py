@@ -3,6 +3,11 @@ file, in order, events between the states where they were written."""
 
 from __future__ import annotations
 
+import os
+import signal
+import threading
+import time
+
 import pytest
 
 from firmware_emulator.truth_writer import BATCH, TruthWriter, TruthWriterProcess
@@ -67,3 +72,40 @@ def test_a_batch_crosses_the_pipe_as_it_was_and_a_cut_one_is_a_clear_error():
         _decode(cut)
     with pytest.raises(ValueError, match="tagged"):
         _decode(io.BytesIO(b"X" + wire[1:]))
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="Linux scheduling policies")
+def test_a_writer_process_that_falls_behind_leaves_idle_priority_and_loses_nothing(tmp_path):
+    """The writer held still (SIGSTOP: a machine with no idle CPU for it) until its pipe is
+    full: the emulator's hand-over waits, the writer gets the normal policy until it has
+    caught up, and every record reaches the file."""
+    path = tmp_path / "emulator.mcap"
+    w = TruthWriterProcess(str(path))
+    pid = w._proc.pid
+    deadline = time.monotonic() + 10
+    while os.sched_getscheduler(pid) != os.SCHED_IDLE:  # set by the child as it starts
+        assert time.monotonic() < deadline, "the writer never went to SCHED_IDLE"
+        time.sleep(0.01)
+    os.kill(pid, signal.SIGSTOP)
+    n = 3000  # ~2 MB of records: twice the widened pipe
+    done = threading.Event()
+
+    def feed() -> None:
+        for i in range(n):
+            w.state(state(i * 0.004), 4_000_000 * (i + 1))
+        done.set()
+
+    threading.Thread(target=feed, daemon=True).start()
+    try:
+        while os.sched_getscheduler(pid) == os.SCHED_IDLE:
+            assert not done.is_set(), "the pipe never filled"
+            assert time.monotonic() < deadline + 20, "a full pipe left the writer idle"
+            time.sleep(0.01)
+        assert not done.is_set()  # the hand-over waits for room
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    assert done.wait(60)
+    assert os.sched_getscheduler(pid) == os.SCHED_IDLE  # caught up: back to idle time
+    w.close()
+    states = [m["t"] for topic, _, m in read_messages(path, {TOPIC}) if topic == TOPIC]
+    assert len(states) == n and states == sorted(states)
